@@ -1,0 +1,9 @@
+/* commands.h — the graf-cl subcommands; one file each, public API only. */
+#ifndef GRAF_CL_COMMANDS_H
+#define GRAF_CL_COMMANDS_H
+
+int cmd_devices(int argc, char **argv);
+int cmd_smoke(int argc, char **argv);
+int cmd_options(int argc, char **argv);
+
+#endif

@@ -1,0 +1,40 @@
+/* graf-cl — the libgraf_cl command-line tool. */
+#include "commands.h"
+#include "graf_cl.h"
+
+#include <stdio.h>
+#include <string.h>
+
+typedef struct command {
+    const char *name;
+    int (*run)(int argc, char **argv);
+    const char *summary;
+} command;
+
+static const command commands[] = {
+    {"devices", cmd_devices, "list the OpenCL devices GRAF_CL_DEVICE can select"},
+    {"smoke", cmd_smoke, "build the kernels on a device and check them against the CPU"},
+    {"options", cmd_options, "print the OpenCL build options for a configuration"},
+};
+
+static void usage(FILE *out)
+{
+    fprintf(out, "usage: graf-cl COMMAND [ARGS]\n\ncommands:\n");
+    for (size_t i = 0; i < sizeof commands / sizeof *commands; ++i)
+        fprintf(out, "  %-10s %s\n", commands[i].name, commands[i].summary);
+    fprintf(out, "\nenvironment: GRAF_CL_DEVICE=platform:device, GRAF_CL_KERNEL_DIR=folder\n");
+}
+
+int main(int argc, char **argv)
+{
+    if (argc < 2 || strcmp(argv[1], "-h") == 0 || strcmp(argv[1], "--help") == 0) {
+        usage(argc < 2 ? stderr : stdout);
+        return argc < 2 ? 2 : 0;
+    }
+    graf_set_log_callback(graf_log_to_stderr, NULL);
+    for (size_t i = 0; i < sizeof commands / sizeof *commands; ++i)
+        if (strcmp(argv[1], commands[i].name) == 0) return commands[i].run(argc - 1, argv + 1);
+    fprintf(stderr, "graf-cl: unknown command '%s'\n", argv[1]);
+    usage(stderr);
+    return 2;
+}

@@ -1,0 +1,78 @@
+project('graf_cl', 'c',
+  version: '0.1.0',
+  license: 'MIT',
+  meson_version: '>= 1.0.0',
+  default_options: ['c_std=c11', 'warning_level=2', 'buildtype=debugoptimized', 'default_library=both'])
+
+cc = meson.get_compiler('c')
+add_project_arguments('-D_POSIX_C_SOURCE=200809L', '-DCL_TARGET_OPENCL_VERSION=120', language: 'c')
+# OpenCL 1.2 entry points (clCreateCommandQueue) are what PoCL and every
+# vendor driver still ship; the headers mark them deprecated from 2.0 on.
+add_project_arguments('-DCL_USE_DEPRECATED_OPENCL_1_2_APIS', language: 'c')
+
+opencl_dep = dependency('OpenCL', required: true)
+m_dep = cc.find_library('m', required: false)
+python = find_program('python3')
+
+# The kernel sources, installed as text (pygraf_cl builds these same bytes)
+# and embedded in the library as byte arrays.
+kernel_files = files(
+  'kernels/graf_common.clh',
+  'kernels/activations.cl',
+  'kernels/reduce.cl',
+)
+install_data(kernel_files, install_dir: get_option('datadir') / 'graf_cl' / 'kernels')
+
+embedded_kernels_c = custom_target('embedded_kernels',
+  input: kernel_files,
+  output: 'embedded_kernels.c',
+  command: [python, files('host/tools/embed_kernels.py'), '@OUTPUT@', '@INPUT@'])
+
+inc = include_directories('host/include', 'host/src')
+graf_cl_sources = files(
+  'host/src/status.c',
+  'host/src/context.c',
+  'host/src/options.c',
+  'host/src/program.c',
+  'host/src/tensor.c',
+  'host/src/launch.c',
+  'host/src/ops/elementwise.c',
+  'host/src/ops/activations.c',
+  'host/src/ops/reduce.c',
+)
+
+graf_cl_lib = both_libraries('graf_cl', graf_cl_sources, embedded_kernels_c,
+  include_directories: inc,
+  dependencies: [opencl_dep, m_dep],
+  c_args: ['-DGRAF_CL_BUILDING'],
+  gnu_symbol_visibility: 'hidden',
+  version: meson.project_version(),
+  install: true)
+
+graf_cl_dep = declare_dependency(link_with: graf_cl_lib.get_shared_lib(),
+  include_directories: include_directories('host/include'),
+  dependencies: [opencl_dep])
+
+install_headers('host/include/graf_cl.h')
+
+pkg = import('pkgconfig')
+pkg.generate(graf_cl_lib.get_shared_lib(),
+  name: 'graf_cl',
+  filebase: 'graf_cl',
+  description: 'GRAF and the chairs generator on OpenCL',
+  requires: ['OpenCL'],
+  variables: ['kernel_dir=${prefix}/' + get_option('datadir') / 'graf_cl' / 'kernels'])
+
+graf_cl_exe = executable('graf-cl',
+  files('host/graf-cl/main.c', 'host/graf-cl/cmd_devices.c', 'host/graf-cl/cmd_smoke.c',
+        'host/graf-cl/cmd_options.c'),
+  dependencies: [graf_cl_dep, m_dep],
+  install: true)
+
+if get_option('examples')
+  executable('relu_demo', files('examples/relu_demo.c'), dependencies: [graf_cl_dep])
+endif
+
+if get_option('tests')
+  subdir('tests')
+endif

@@ -1,0 +1,21 @@
+# C tests (suite 'c') and the pytest suite (suite 'python').
+c_test_env = environment()
+c_test_env.set('POCL_KERNEL_CACHE', '1')
+
+foreach name : ['test_runtime', 'test_ops']
+  exe = executable(name, files('c' / name + '.c'),
+    dependencies: [graf_cl_dep, m_dep],
+    include_directories: include_directories('c'))
+  test(name, exe, suite: 'c', env: c_test_env, timeout: 300)
+endforeach
+
+if get_option('python_tests')
+  pytest_env = environment()
+  pytest_env.set('GRAF_CL_BUILD_DIR', meson.project_build_root())
+  pytest_env.set('PYTHONPATH', meson.project_source_root())
+  pytest_prog = find_program('python3')
+  test('pytest', pytest_prog,
+    args: ['-m', 'pytest', '-q', '-rs', meson.current_source_dir()],
+    suite: 'python', env: pytest_env, timeout: 1800,
+    workdir: meson.project_source_root(), verbose: true)
+endif
