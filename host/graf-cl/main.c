@@ -15,6 +15,7 @@ static const command commands[] = {
     {"devices", cmd_devices, "list the OpenCL devices GRAF_CL_DEVICE can select"},
     {"smoke", cmd_smoke, "build the kernels on a device and check them against the CPU"},
     {"options", cmd_options, "print the OpenCL build options for a configuration"},
+    {"kernels", cmd_kernels, "list the kernel families embedded in the library"},
 };
 
 static void usage(FILE *out)

@@ -1,0 +1,144 @@
+"""Kernel sources, include resolution and the program cache.
+
+Sources come from ``$GRAF_CL_KERNEL_DIR`` when set, else the ``kernels/``
+folder installed inside this package, else the source tree's ``kernels/``.
+``#include "x.clh"`` lines are replaced by that header, once each, exactly as
+host/src/program.c does, so both sides compile identical text.
+"""
+import contextlib
+import hashlib
+import os
+import re
+import threading
+
+import numpy as np
+import pyopencl as cl
+
+from .options import BuildOptions
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+_INCLUDE = re.compile(r'^[ \t]*#include "([^"]{1,63})"')
+_override = threading.local()
+
+
+def kernel_dir():
+    """The folder kernel sources are read from."""
+    forced = getattr(_override, "path", None) or os.environ.get("GRAF_CL_KERNEL_DIR")
+    if forced:
+        return forced
+    packaged = os.path.join(_HERE, "kernels")
+    if os.path.isdir(packaged):
+        return packaged
+    return os.path.join(os.path.dirname(_HERE), "kernels")
+
+
+@contextlib.contextmanager
+def kernel_dir_override(path):
+    """Builds kernels from another folder inside the block (tests use this to
+    plant broken kernels). Headers missing there come from the usual place."""
+    previous = getattr(_override, "path", None)
+    _override.path = path
+    try:
+        yield
+    finally:
+        _override.path = previous
+
+
+def _read(name):
+    for folder in dict.fromkeys([kernel_dir(), _default_dir()]):
+        path = os.path.join(folder, name)
+        if os.path.exists(path):
+            with open(path, "rb") as f:
+                return f.read().decode()
+    raise FileNotFoundError(f"kernel source '{name}' not found in {kernel_dir()}")
+
+
+def _default_dir():
+    packaged = os.path.join(_HERE, "kernels")
+    return packaged if os.path.isdir(packaged) else os.path.join(os.path.dirname(_HERE), "kernels")
+
+
+def load_source(file_name):
+    """The text the compiler sees for kernels/<file_name>."""
+    out, seen = [], set()
+    for line in _read(file_name).splitlines(keepends=True):
+        m = _INCLUDE.match(line)
+        if not m:
+            out.append(line)
+            continue
+        header = m.group(1)
+        if header not in seen and len(seen) < 16:
+            seen.add(header)
+            out.append(_read(header) + "\n")
+    return "".join(out)
+
+
+_cache = {}
+_cache_lock = threading.Lock()
+
+
+def get_program(context, family, options=BuildOptions()):
+    """Builds (or reuses) kernels/<family>.cl for context's first device."""
+    source = load_source(family + ".cl")
+    flags = options.to_string()
+    device = context.devices[0]
+    key = (context.int_ptr, device.int_ptr, hashlib.sha256(source.encode()).hexdigest(), flags)
+    with _cache_lock:
+        prog = _cache.get(key)
+        if prog is None:
+            prog = cl.Program(context, source).build(options=flags)
+            _cache[key] = prog
+    return prog
+
+
+_kernels = {}
+
+
+def get_kernel(context, family, name, options=BuildOptions()):
+    """One cl.Kernel object per (program, name): set_args is then cheap."""
+    prog = get_program(context, family, options)
+    key = (id(prog), name)
+    entry = _kernels.get(key)
+    if entry is None:
+        entry = (prog, getattr(prog, name))  # holding prog keeps id(prog) unique
+        _kernels[key] = entry
+    return entry[1]
+
+
+def default_queue(selector=None):
+    """A queue on the device $GRAF_CL_DEVICE selects (same grammar as C:
+    "P:D", indices or case-insensitive name substrings), else the first."""
+    selector = os.environ.get("GRAF_CL_DEVICE", "") if selector is None else selector
+    # Split at the first ':' like host/src/context.c; a bare "D" is a device.
+    pp, _, dp = selector.partition(":") if ":" in selector else ("", "", selector)
+
+    def matches(part, index, name):
+        return not part or (part.isdigit() and int(part) == index) or part.lower() in name.lower()
+
+    for pi, platform in enumerate(cl.get_platforms()):
+        if not matches(pp, pi, platform.name):
+            continue
+        for di, device in enumerate(platform.get_devices()):
+            if matches(dp, di, device.name):
+                return cl.CommandQueue(cl.Context([device]))
+    raise RuntimeError(f"no OpenCL device matches selector '{selector}' (GRAF_CL_DEVICE)")
+
+
+def buffer_and_offset(array, name):
+    """(cl.Buffer, element offset) of a pyopencl array, as kernels take them."""
+    if array.base_data is None:
+        raise ValueError(f"'{name}' has no device buffer")
+    if array.offset % array.dtype.itemsize:
+        raise ValueError(f"'{name}': byte offset {array.offset} is not a multiple of {array.dtype.itemsize}")
+    if not array.flags.c_contiguous:
+        raise ValueError(f"'{name}' must be C-contiguous")
+    return array.base_data, np.uint64(array.offset // array.dtype.itemsize)
+
+
+def real(dtype, value):
+    """A scalar as the kernels' `real`."""
+    return np.dtype(dtype).type(value)
+
+
+def round_up(n, m):
+    return (n + m - 1) // m * m
