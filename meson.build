@@ -13,6 +13,16 @@ add_project_arguments('-DCL_USE_DEPRECATED_OPENCL_1_2_APIS', language: 'c')
 opencl_dep = dependency('OpenCL', required: true)
 m_dep = cc.find_library('m', required: false)
 python = find_program('python3')
+fs = import('fs')
+
+# Random123 (header-only, Debian: librandom123-dev) is compiled into the RNG
+# kernels by the OpenCL compiler, so the library must find it at run time:
+# this folder is baked in, and GRAF_CL_RANDOM123_DIR overrides it.
+random123_dir = get_option('random123_dir')
+if not fs.exists(random123_dir / 'Random123' / 'philox.h')
+  error('Random123 not found in ' + random123_dir + ' (apt-get install librandom123-dev, or -Drandom123_dir=...)')
+endif
+add_project_arguments('-DGRAF_RANDOM123_DIR="' + random123_dir + '"', language: 'c')
 
 # The kernel sources, installed as text (pygraf_cl builds these same bytes)
 # and embedded in the library as byte arrays.
@@ -54,6 +64,7 @@ graf_cl_dep = declare_dependency(link_with: graf_cl_lib.get_shared_lib(),
   dependencies: [opencl_dep])
 
 install_headers('host/include/graf_cl.h')
+install_subdir('host/include/graf_cl', install_dir: get_option('includedir'))
 
 pkg = import('pkgconfig')
 pkg.generate(graf_cl_lib.get_shared_lib(),

@@ -77,10 +77,24 @@ _cache = {}
 _cache_lock = threading.Lock()
 
 
+def random123_dir():
+    """Where Random123/philox.h lives: $GRAF_CL_RANDOM123_DIR, else the usual
+    system folders. Like the C library, this is an include path, not part
+    of the option string."""
+    candidates = [os.environ.get("GRAF_CL_RANDOM123_DIR"), "/usr/include", "/usr/local/include"]
+    for folder in filter(None, candidates):
+        if os.path.exists(os.path.join(folder, "Random123", "philox.h")):
+            return folder
+    raise FileNotFoundError("Random123/philox.h not found (install librandom123-dev or set "
+                            "GRAF_CL_RANDOM123_DIR)")
+
+
 def get_program(context, family, options=BuildOptions()):
     """Builds (or reuses) kernels/<family>.cl for context's first device."""
     source = load_source(family + ".cl")
     flags = options.to_string()
+    if "<Random123/" in source:
+        flags += f" -I {random123_dir()}"
     device = context.devices[0]
     key = (context.int_ptr, device.int_ptr, hashlib.sha256(source.encode()).hexdigest(), flags)
     with _cache_lock:

@@ -153,6 +153,31 @@ const char *const *graf_kernel_families(void)
     return names;
 }
 
+#ifndef GRAF_RANDOM123_DIR
+#define GRAF_RANDOM123_DIR "/usr/include"
+#endif
+
+/* " -I <dir>" for the folder holding Random123/philox.h. */
+static graf_status random123_flag(graf_context *ctx, const char *family, char *out, size_t len)
+{
+    const char *dir = getenv("GRAF_CL_RANDOM123_DIR");
+    if (!dir || !*dir) dir = GRAF_RANDOM123_DIR;
+    char probe[4096];
+    snprintf(probe, sizeof probe, "%s/Random123/philox.h", dir);
+    FILE *f = fopen(probe, "r");
+    if (!f)
+        return graf_fail(ctx, GRAF_ERROR_SOURCE_NOT_FOUND,
+                         "kernel family '%s' needs Random123, but '%s' does not exist (install "
+                         "librandom123-dev or set GRAF_CL_RANDOM123_DIR)",
+                         family, probe);
+    fclose(f);
+    if (strchr(dir, ' ') || strlen(dir) + 5 >= len)
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT,
+                         "Random123 folder '%s' must be shorter and contain no spaces", dir);
+    snprintf(out, len, " -I %s", dir);
+    return GRAF_SUCCESS;
+}
+
 static double now_seconds(void)
 {
     struct timespec ts;
@@ -215,12 +240,28 @@ graf_status graf_program_get(graf_context *ctx, const char *family,
     }
     p->owner = ctx;
 
+    /* Sources that use Random123 get its folder as an include path. It is not
+     * part of the option string: it says where a header is, not what code
+     * is generated, and it differs between machines. */
+    char flags[sizeof opts + 4200];
+    snprintf(flags, sizeof flags, "%s", opts);
+    if (strstr(source, "<Random123/")) {
+        st = random123_flag(ctx, family, flags + strlen(flags), sizeof flags - strlen(flags));
+        if (st != GRAF_SUCCESS) {
+            free(source);
+            free(p->family);
+            free(p->options);
+            free(p);
+            return st;
+        }
+    }
+
     cl_int err;
     const char *src = source;
     cl_program program = clCreateProgramWithSource(ctx->context, 1, &src, NULL, &err);
     free(source);
     double t0 = now_seconds();
-    if (err == CL_SUCCESS) err = clBuildProgram(program, 1, &ctx->device, opts, NULL, NULL);
+    if (err == CL_SUCCESS) err = clBuildProgram(program, 1, &ctx->device, flags, NULL, NULL);
     p->build_seconds = now_seconds() - t0;
     if (program) p->build_log = fetch_build_log(program, ctx->device);
     if (!p->build_log) p->build_log = dup_string("");

@@ -28,7 +28,7 @@ static int check_failures = 0;
     } while (0)
 
 /* A context on the default device, or exit 77 when the machine has none. */
-static graf_context *test_context_or_skip(void)
+static inline graf_context *test_context_or_skip(void)
 {
     graf_context *ctx = NULL;
     graf_status st = graf_context_create_default(NULL, &ctx);
@@ -43,7 +43,7 @@ static graf_context *test_context_or_skip(void)
     return ctx;
 }
 
-static int check_report(const char *name)
+static inline int check_report(const char *name)
 {
     if (check_failures) fprintf(stderr, "%s: %d check(s) failed\n", name, check_failures);
     else printf("%s: all checks passed\n", name);
