@@ -26,6 +26,7 @@ add_project_arguments('-DGRAF_RANDOM123_DIR="' + random123_dir + '"', language: 
 
 # The kernel sources, installed as text (pygraf_cl builds these same bytes)
 # and embedded in the library as byte arrays.
+# One line per kernel family; tests/test_options.py checks none is missing.
 kernel_files = files(
   'kernels/graf_common.clh',
   'kernels/activations.cl',
@@ -39,6 +40,7 @@ embedded_kernels_c = custom_target('embedded_kernels',
   command: [python, files('host/tools/embed_kernels.py'), '@OUTPUT@', '@INPUT@'])
 
 inc = include_directories('host/include', 'host/src')
+# Runtime first, then one line per kernel family's host wrapper (ops/).
 graf_cl_sources = files(
   'host/src/status.c',
   'host/src/context.c',

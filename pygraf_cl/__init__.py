@@ -16,10 +16,13 @@ kernel has a wrapper here named like its C host wrapper without the
 Wrappers take and return ``pyopencl.array.Array`` (offsets honoured: a view
 ``a[3:]`` works) and enqueue without waiting; ``.get()`` waits.
 """
-from . import activations, options, program, reduce
+from . import options, program
 from .options import FEATURES, BuildOptions
 from .program import default_queue, kernel_dir
 
-__all__ = ["activations", "reduce", "options", "program", "BuildOptions", "FEATURES",
-           "default_queue", "kernel_dir"]
+# One line per kernel family (pygraf_cl/<family>.py).
+from . import activations  # noqa: E402
+from . import reduce  # noqa: E402
+
+__all__ = ["options", "program", "BuildOptions", "FEATURES", "default_queue", "kernel_dir"]
 __version__ = "0.1.0"

@@ -2,7 +2,12 @@
 c_test_env = environment()
 c_test_env.set('POCL_KERNEL_CACHE', '1')
 
-foreach name : ['test_runtime', 'test_ops']
+# One line per C test (tests/c/<name>.c).
+c_tests = [
+  'test_runtime',
+  'test_ops',
+]
+foreach name : c_tests
   exe = executable(name, files('c' / name + '.c'),
     dependencies: [graf_cl_dep, m_dep],
     include_directories: include_directories('c'))
