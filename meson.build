@@ -11,6 +11,8 @@ add_project_arguments('-D_POSIX_C_SOURCE=200809L', '-DCL_TARGET_OPENCL_VERSION=1
 add_project_arguments('-DCL_USE_DEPRECATED_OPENCL_1_2_APIS', language: 'c')
 
 opencl_dep = dependency('OpenCL', required: true)
+cjson_dep = dependency('libcjson', required: true)
+yaml_dep = dependency('yaml-0.1', required: true)
 m_dep = cc.find_library('m', required: false)
 python = find_program('python3')
 fs = import('fs')
@@ -48,6 +50,9 @@ graf_cl_sources = files(
   'host/src/program.c',
   'host/src/tensor.c',
   'host/src/launch.c',
+  'host/src/io/files.c',
+  'host/src/io/safetensors.c',
+  'host/src/io/npy.c',
   'host/src/ops/elementwise.c',
   'host/src/ops/activations.c',
   'host/src/ops/reduce.c',
@@ -55,7 +60,7 @@ graf_cl_sources = files(
 
 graf_cl_lib = both_libraries('graf_cl', graf_cl_sources, embedded_kernels_c,
   include_directories: inc,
-  dependencies: [opencl_dep, m_dep],
+  dependencies: [opencl_dep, cjson_dep, yaml_dep, m_dep],
   c_args: ['-DGRAF_CL_BUILDING'],
   gnu_symbol_visibility: 'hidden',
   version: meson.project_version(),
@@ -74,11 +79,12 @@ pkg.generate(graf_cl_lib.get_shared_lib(),
   filebase: 'graf_cl',
   description: 'GRAF and the chairs generator on OpenCL',
   requires: ['OpenCL'],
+  requires_private: ['libcjson', 'yaml-0.1'],
   variables: ['kernel_dir=${prefix}/' + get_option('datadir') / 'graf_cl' / 'kernels'])
 
 graf_cl_exe = executable('graf-cl',
   files('host/graf-cl/main.c', 'host/graf-cl/cmd_devices.c', 'host/graf-cl/cmd_smoke.c',
-        'host/graf-cl/cmd_options.c'),
+        'host/graf-cl/cmd_options.c', 'host/graf-cl/cmd_inspect.c'),
   dependencies: [graf_cl_dep, m_dep],
   install: true)
 

@@ -6,6 +6,7 @@ c_test_env.set('POCL_KERNEL_CACHE', '1')
 c_tests = [
   'test_runtime',
   'test_ops',
+  'test_io',
 ]
 foreach name : c_tests
   exe = executable(name, files('c' / name + '.c'),

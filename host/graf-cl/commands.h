@@ -6,5 +6,6 @@ int cmd_devices(int argc, char **argv);
 int cmd_smoke(int argc, char **argv);
 int cmd_options(int argc, char **argv);
 int cmd_kernels(int argc, char **argv);
+int cmd_inspect(int argc, char **argv);
 
 #endif

@@ -16,6 +16,7 @@ static const command commands[] = {
     {"smoke", cmd_smoke, "build the kernels on a device and check them against the CPU"},
     {"options", cmd_options, "print the OpenCL build options for a configuration"},
     {"kernels", cmd_kernels, "list the kernel families embedded in the library"},
+    {"inspect", cmd_inspect, "list the tensors of .safetensors and .npy files"},
 };
 
 static void usage(FILE *out)

@@ -49,4 +49,7 @@
 #include "graf_cl/activations.h"
 #include "graf_cl/reduce.h"
 
+/* Files: safetensors checkpoints, .npy arrays. */
+#include "graf_cl/io.h"
+
 #endif /* GRAF_CL_H */

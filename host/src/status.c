@@ -79,6 +79,10 @@ const char *graf_status_string(graf_status status)
     case GRAF_ERROR_UNSUPPORTED: return "GRAF_ERROR_UNSUPPORTED";
     case GRAF_ERROR_NOT_CONTIGUOUS: return "GRAF_ERROR_NOT_CONTIGUOUS";
     case GRAF_ERROR_MISALIGNED: return "GRAF_ERROR_MISALIGNED";
+    case GRAF_ERROR_IO: return "GRAF_ERROR_IO";
+    case GRAF_ERROR_PARSE: return "GRAF_ERROR_PARSE";
+    case GRAF_ERROR_MISSING: return "GRAF_ERROR_MISSING";
+    case GRAF_ERROR_CONFIG: return "GRAF_ERROR_CONFIG";
     /* The OpenCL codes a library user meets most; the rest get a generic name. */
     case CL_DEVICE_NOT_FOUND: return "CL_DEVICE_NOT_FOUND";
     case CL_DEVICE_NOT_AVAILABLE: return "CL_DEVICE_NOT_AVAILABLE";

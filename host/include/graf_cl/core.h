@@ -38,7 +38,12 @@ typedef enum graf_status {
     GRAF_ERROR_SOURCE_NOT_FOUND = -2013, /* no such kernel family / file     */
     GRAF_ERROR_UNSUPPORTED = -2014,      /* e.g. float64 without cl_khr_fp64 */
     GRAF_ERROR_NOT_CONTIGUOUS = -2015,   /* op needs a dense tensor          */
-    GRAF_ERROR_MISALIGNED = -2016        /* offset not a multiple of dtype   */
+    GRAF_ERROR_MISALIGNED = -2016,       /* offset not a multiple of dtype   */
+    /* -2100 …: files and configuration */
+    GRAF_ERROR_IO = -2101,               /* cannot open, read or write a file */
+    GRAF_ERROR_PARSE = -2102,            /* a file's contents are malformed   */
+    GRAF_ERROR_MISSING = -2103,          /* a required tensor or key is absent */
+    GRAF_ERROR_CONFIG = -2104            /* a configuration value is invalid  */
 } graf_status;
 
 /* A short, constant name for any status, OpenCL codes included. */

@@ -1,0 +1,111 @@
+#include "files.h"
+
+#include <errno.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+/* Files larger than this are refused rather than read into memory. */
+#define MAX_FILE_BYTES ((size_t)16 << 30)
+
+graf_status graf_io_fail(char *err, size_t err_len, graf_status status, const char *fmt, ...)
+{
+    char msg[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    if (err && err_len) snprintf(err, err_len, "%s", msg);
+    return graf_fail(NULL, status, "%s", msg);
+}
+
+size_t graf_io_mul(size_t a, size_t b, int *ok)
+{
+    if (a && b > SIZE_MAX / a) {
+        *ok = 0;
+        return 0;
+    }
+    return a * b;
+}
+
+graf_status graf_io_read_file(const char *path, unsigned char **data, size_t *size, char *err,
+                              size_t err_len)
+{
+    *data = NULL;
+    *size = 0;
+    if (!path) return graf_io_fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "file path is NULL");
+    FILE *f = fopen(path, "rb");
+    if (!f)
+        return graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: cannot open (%s)", path,
+                            strerror(errno));
+    graf_status st = GRAF_SUCCESS;
+    unsigned char *buf = NULL;
+    struct stat sb;
+    if (fstat(fileno(f), &sb) != 0 || !S_ISREG(sb.st_mode)) {
+        st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: not a regular file", path);
+    } else if ((size_t)sb.st_size > MAX_FILE_BYTES) {
+        st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: %lld bytes is too large", path,
+                          (long long)sb.st_size);
+    } else if (!(buf = malloc((size_t)sb.st_size + 1))) {
+        st = graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s: no memory for %lld bytes",
+                          path, (long long)sb.st_size);
+    } else if (fread(buf, 1, (size_t)sb.st_size, f) != (size_t)sb.st_size) {
+        st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: short read", path);
+    }
+    fclose(f);
+    if (st != GRAF_SUCCESS) {
+        free(buf);
+        return st;
+    }
+    buf[sb.st_size] = 0;
+    *data = buf;
+    *size = (size_t)sb.st_size;
+    return GRAF_SUCCESS;
+}
+
+graf_status graf_io_write_atomic(const char *path, const graf_io_piece *pieces, size_t count,
+                                 char *err, size_t err_len)
+{
+    if (!path) return graf_io_fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "file path is NULL");
+    size_t len = strlen(path);
+    char *tmp = malloc(len + 16);
+    if (!tmp) return graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s", path);
+    snprintf(tmp, len + 16, "%s.tmp-XXXXXX", path);
+    int fd = mkstemp(tmp);
+    if (fd < 0) {
+        graf_status st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: cannot create a temporary file beside it (%s)",
+                                      path, strerror(errno));
+        free(tmp);
+        return st;
+    }
+    graf_status st = GRAF_SUCCESS;
+    for (size_t i = 0; i < count && st == GRAF_SUCCESS; ++i) {
+        const unsigned char *p = pieces[i].data;
+        size_t left = pieces[i].size;
+        while (left) {
+            ssize_t n = write(fd, p, left);
+            if (n < 0 && errno == EINTR) continue;
+            if (n <= 0) {
+                st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: write failed (%s)", path,
+                                  strerror(errno));
+                break;
+            }
+            p += n;
+            left -= (size_t)n;
+        }
+    }
+    /* 0644 like an ordinary file (mkstemp creates 0600). */
+    if (st == GRAF_SUCCESS && fchmod(fd, 0644) != 0) { /* not fatal */ }
+    if (st == GRAF_SUCCESS && fsync(fd) != 0)
+        st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: fsync failed (%s)", path, strerror(errno));
+    if (close(fd) != 0 && st == GRAF_SUCCESS)
+        st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: close failed (%s)", path, strerror(errno));
+    if (st == GRAF_SUCCESS && rename(tmp, path) != 0)
+        st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: rename failed (%s)", path, strerror(errno));
+    if (st != GRAF_SUCCESS) unlink(tmp);
+    free(tmp);
+    return st;
+}
