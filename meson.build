@@ -53,6 +53,7 @@ graf_cl_sources = files(
   'host/src/io/files.c',
   'host/src/io/safetensors.c',
   'host/src/io/npy.c',
+  'host/src/io/config.c',
   'host/src/ops/elementwise.c',
   'host/src/ops/activations.c',
   'host/src/ops/reduce.c',

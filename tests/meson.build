@@ -7,6 +7,7 @@ c_tests = [
   'test_runtime',
   'test_ops',
   'test_io',
+  'test_config',
 ]
 foreach name : c_tests
   exe = executable(name, files('c' / name + '.c'),

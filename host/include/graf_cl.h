@@ -49,7 +49,8 @@
 #include "graf_cl/activations.h"
 #include "graf_cl/reduce.h"
 
-/* Files: safetensors checkpoints, .npy arrays. */
+/* Files: safetensors checkpoints, .npy arrays, YAML configurations. */
 #include "graf_cl/io.h"
+#include "graf_cl/config.h"
 
 #endif /* GRAF_CL_H */
