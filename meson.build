@@ -1,18 +1,22 @@
-project('graf_cl', 'c',
+project('graf_cl', 'c', 'cpp',
   version: '0.1.0',
   license: 'MIT',
   meson_version: '>= 1.0.0',
-  default_options: ['c_std=c11', 'warning_level=2', 'buildtype=debugoptimized', 'default_library=both'])
+  default_options: ['c_std=c11', 'cpp_std=c++17', 'warning_level=2', 'buildtype=debugoptimized',
+                    'default_library=both'])
 
 cc = meson.get_compiler('c')
 add_project_arguments('-D_POSIX_C_SOURCE=200809L', '-DCL_TARGET_OPENCL_VERSION=120', language: 'c')
 # OpenCL 1.2 entry points (clCreateCommandQueue) are what PoCL and every
 # vendor driver still ship; the headers mark them deprecated from 2.0 on.
 add_project_arguments('-DCL_USE_DEPRECATED_OPENCL_1_2_APIS', language: 'c')
+add_project_arguments('-DCL_TARGET_OPENCL_VERSION=120', '-DCL_USE_DEPRECATED_OPENCL_1_2_APIS', language: 'cpp')
 
 opencl_dep = dependency('OpenCL', required: true)
 cjson_dep = dependency('libcjson', required: true)
 yaml_dep = dependency('yaml-0.1', required: true)
+# Images go through OpenImageIO behind a small C++ shim (host/src/io/image.cpp).
+oiio_dep = dependency('OpenImageIO', required: true)
 m_dep = cc.find_library('m', required: false)
 python = find_program('python3')
 fs = import('fs')
@@ -54,6 +58,7 @@ graf_cl_sources = files(
   'host/src/io/safetensors.c',
   'host/src/io/npy.c',
   'host/src/io/config.c',
+  'host/src/io/image.cpp',
   'host/src/ops/elementwise.c',
   'host/src/ops/activations.c',
   'host/src/ops/reduce.c',
@@ -61,8 +66,9 @@ graf_cl_sources = files(
 
 graf_cl_lib = both_libraries('graf_cl', graf_cl_sources, embedded_kernels_c,
   include_directories: inc,
-  dependencies: [opencl_dep, cjson_dep, yaml_dep, m_dep],
+  dependencies: [opencl_dep, cjson_dep, yaml_dep, oiio_dep, m_dep],
   c_args: ['-DGRAF_CL_BUILDING'],
+  cpp_args: ['-DGRAF_CL_BUILDING'],
   gnu_symbol_visibility: 'hidden',
   version: meson.project_version(),
   install: true)
@@ -80,7 +86,7 @@ pkg.generate(graf_cl_lib.get_shared_lib(),
   filebase: 'graf_cl',
   description: 'GRAF and the chairs generator on OpenCL',
   requires: ['OpenCL'],
-  requires_private: ['libcjson', 'yaml-0.1'],
+  requires_private: ['libcjson', 'yaml-0.1', 'OpenImageIO'],
   variables: ['kernel_dir=${prefix}/' + get_option('datadir') / 'graf_cl' / 'kernels'])
 
 graf_cl_exe = executable('graf-cl',

@@ -10,7 +10,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 APT_PACKAGES=(
   build-essential pkg-config meson ninja-build python3 python3-venv
   ocl-icd-opencl-dev opencl-headers ocl-icd-libopencl1 pocl-opencl-icd clinfo
-  librandom123-dev libyaml-dev libcjson-dev
+  librandom123-dev libyaml-dev libcjson-dev libopenimageio-dev g++
 )
 
 missing=()

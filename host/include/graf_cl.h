@@ -52,5 +52,6 @@
 /* Files: safetensors checkpoints, .npy arrays, YAML configurations. */
 #include "graf_cl/io.h"
 #include "graf_cl/config.h"
+#include "graf_cl/image.h"
 
 #endif /* GRAF_CL_H */

@@ -213,9 +213,50 @@ static void test_atomic_write_leaves_no_temp(void)
     CHECK(strstr(err, "no-such-dir") != NULL);
 }
 
+static void test_images(void)
+{
+    char path[512], err[512];
+    path_in(path, sizeof path, "a.png");
+    for (int channels = 1; channels <= 4; ++channels) {
+        if (channels == 2) continue;
+        int w = 7, h = 5;
+        unsigned char px[7 * 5 * 4];
+        for (int i = 0; i < w * h * channels; ++i) px[i] = (unsigned char)(i * 37 + channels);
+        CHECK_STATUS(graf_image_write(path, w, h, channels, px, err, sizeof err), GRAF_SUCCESS);
+        graf_image img;
+        CHECK_STATUS(graf_image_read(path, 0, &img, err, sizeof err), GRAF_SUCCESS);
+        CHECK(img.width == w && img.height == h && img.channels == channels);
+        CHECK(img.pixels && memcmp(img.pixels, px, (size_t)(w * h * channels)) == 0); /* PNG is lossless */
+        graf_image_free(&img);
+        CHECK_STATUS(graf_image_read(path, 3, &img, err, sizeof err), GRAF_SUCCESS);
+        CHECK(img.channels == 3);
+        if (channels == 1) CHECK(img.pixels[0] == px[0] && img.pixels[1] == px[0] && img.pixels[2] == px[0]);
+        if (channels >= 3) CHECK(img.pixels[3] == px[channels] && img.pixels[5] == px[channels + 2]);
+        graf_image_free(&img);
+    }
+    unsigned char one[3] = {1, 2, 3};
+    CHECK_STATUS(graf_image_write(path, 0, 1, 3, one, err, sizeof err), GRAF_ERROR_INVALID_ARGUMENT);
+    CHECK_STATUS(graf_image_write(path, 1, 1, 2, one, err, sizeof err), GRAF_ERROR_INVALID_ARGUMENT);
+    char noext[512];
+    path_in(noext, sizeof noext, "noext");
+    CHECK_STATUS(graf_image_write(noext, 1, 1, 3, one, err, sizeof err), GRAF_ERROR_INVALID_ARGUMENT);
+    graf_image img;
+    CHECK_STATUS(graf_image_read("/nonexistent.png", 0, &img, err, sizeof err), GRAF_ERROR_IO);
+    CHECK(strstr(err, "/nonexistent.png") != NULL);
+    char junk[512];
+    path_in(junk, sizeof junk, "junk.png");
+    write_bytes(junk, "this is not a png", 17);
+    graf_status st = graf_image_read(junk, 0, &img, err, sizeof err);
+    CHECK(st == GRAF_ERROR_IO || st == GRAF_ERROR_PARSE);
+    CHECK(strstr(err, "junk.png") != NULL);
+    unlink(junk);
+    unlink(path);
+}
+
 int main(void)
 {
     if (!mkdtemp(dir)) return 1;
+    test_images();
     test_safetensors_roundtrip();
     test_safetensors_malformed();
     test_npy();
