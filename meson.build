@@ -37,6 +37,15 @@ kernel_files = files(
   'kernels/graf_common.clh',
   'kernels/activations.cl',
   'kernels/reduce.cl',
+  'kernels/loss.cl',
+  'kernels/optim.cl',
+  'kernels/encoding.cl',
+  'kernels/sampling.cl',
+  'kernels/compositing.cl',
+  'kernels/rng.cl',
+  'kernels/poses.cl',
+  'kernels/rays.cl',
+  'kernels/patch.cl',
 )
 install_data(kernel_files, install_dir: get_option('datadir') / 'graf_cl' / 'kernels')
 
@@ -62,6 +71,16 @@ graf_cl_sources = files(
   'host/src/ops/elementwise.c',
   'host/src/ops/activations.c',
   'host/src/ops/reduce.c',
+  'host/src/ops/loss.c',
+  'host/src/ops/optim.c',
+  'host/src/ops/encoding.c',
+  'host/src/ops/sampling.c',
+  'host/src/ops/compositing.c',
+  'host/src/schedule.c',
+  'host/src/ops/rng.c',
+  'host/src/ops/poses.c',
+  'host/src/ops/rays.c',
+  'host/src/ops/patch.c',
 )
 
 graf_cl_lib = both_libraries('graf_cl', graf_cl_sources, embedded_kernels_c,

@@ -108,3 +108,26 @@ __kernel void softplus_backward(const ulong n, const real beta, const real thres
     const real g = dy[dy_off + i];
     dx[dx_off + i] = z > threshold ? g : g * graf_sigmoid(z);
 }
+
+/* y = alpha·x + beta: scaling noise by its std, GRAF's rgb·2 − 1. */
+__kernel void affine_forward(const ulong n, const real alpha, const real beta,
+                             __global const real *x, const ulong x_off,
+                             __global real *y, const ulong y_off)
+{
+    const size_t i = get_global_id(0);
+    if (i >= n) return;
+    y[y_off + i] = alpha * x[x_off + i] + beta;
+}
+
+/* dx = alpha·dy (x is unused but kept for the family's backward signature). */
+__kernel void affine_backward(const ulong n, const real alpha, const real beta,
+                              __global const real *x, const ulong x_off,
+                              __global const real *dy, const ulong dy_off,
+                              __global real *dx, const ulong dx_off)
+{
+    const size_t i = get_global_id(0);
+    if (i >= n) return;
+    (void)x;
+    (void)beta;
+    dx[dx_off + i] = alpha * dy[dy_off + i];
+}

@@ -23,6 +23,16 @@ from .program import default_queue, kernel_dir
 # One line per kernel family (pygraf_cl/<family>.py).
 from . import activations  # noqa: E402
 from . import reduce  # noqa: E402
+from . import loss  # noqa: E402
+from . import optim  # noqa: E402
+from . import encoding  # noqa: E402
+from . import sampling  # noqa: E402
+from . import compositing  # noqa: E402
+from . import schedule  # noqa: E402
+from . import rng  # noqa: E402
+from . import poses  # noqa: E402
+from . import rays  # noqa: E402
+from . import patch  # noqa: E402
 
 __all__ = ["options", "program", "BuildOptions", "FEATURES", "default_queue", "kernel_dir"]
 __version__ = "0.1.0"

@@ -44,3 +44,13 @@ def softplus_backward(x, dy, beta=1.0, threshold=20.0, out=None):
     _check_beta(beta)
     return elementwise("activations", "softplus_backward", (beta, threshold), (x, dy), ("x", "dy"),
                        out, "dx")
+
+
+def affine_forward(x, alpha, beta=0.0, out=None):
+    """y = alpha·x + beta."""
+    return elementwise("activations", "affine_forward", (alpha, beta), (x,), ("x",), out, "y")
+
+
+def affine_backward(x, dy, alpha, beta=0.0, out=None):
+    """dx = alpha·dy."""
+    return elementwise("activations", "affine_backward", (alpha, beta), (x, dy), ("x", "dy"), out, "dx")

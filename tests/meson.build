@@ -8,6 +8,9 @@ c_tests = [
   'test_ops',
   'test_io',
   'test_config',
+  'test_schedule',
+  'test_cameras',
+  'test_rendering',
 ]
 foreach name : c_tests
   exe = executable(name, files('c' / name + '.c'),

@@ -22,6 +22,8 @@ CASES = {
     "leaky_relu": (act.leaky_relu_forward, act.leaky_relu_backward,
                    lambda x, slope: F.leaky_relu(x, slope), {"slope": 0.2}),
     "sigmoid": (act.sigmoid_forward, act.sigmoid_backward, torch.sigmoid, {}),
+    "affine": (act.affine_forward, act.affine_backward,
+               lambda x, alpha, beta: alpha * x + beta, {"alpha": -2.5, "beta": 0.75}),
     "softplus": (act.softplus_forward, act.softplus_backward,
                  lambda x, beta, threshold: F.softplus(x, beta, threshold),
                  {"beta": 1.0, "threshold": 20.0}),

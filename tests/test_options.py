@@ -10,7 +10,7 @@ import pyopencl as cl
 import pytest
 
 from pygraf_cl.options import FEATURES, BuildOptions
-from pygraf_cl.program import kernel_dir, load_source
+from pygraf_cl.program import kernel_dir, load_source, random123_dir
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -65,16 +65,23 @@ def test_python_rejects_what_c_rejects(bad):
 FAMILIES = sorted(os.path.basename(p)[:-3] for p in glob.glob(os.path.join(kernel_dir(), "*.cl")))
 
 
+def _include_flags(source):
+    """The include path the runtime adds for Random123 users (not an option)."""
+    return f"-I {random123_dir()}" if "<Random123/" in source else ""
+
+
 @pytest.mark.parametrize("family", FAMILIES)
 def test_family_compiles_standalone(queue, family):
     """Guarded defaults: no -D at all is a valid build."""
-    cl.Program(queue.context, load_source(family + ".cl")).build(options="")
+    src = load_source(family + ".cl")
+    cl.Program(queue.context, src).build(options=_include_flags(src))
 
 
 @pytest.mark.parametrize("family", FAMILIES)
 def test_family_compiles_in_float64_and_fast_math(queue, family):
+    src = load_source(family + ".cl")
     for opts in (BuildOptions(dtype=np.float64), BuildOptions(fast_math=True)):
-        cl.Program(queue.context, load_source(family + ".cl")).build(options=opts.to_string())
+        cl.Program(queue.context, src).build(options=(opts.to_string() + " " + _include_flags(src)).strip())
 
 
 def test_every_kernel_file_is_embedded():

@@ -3,6 +3,7 @@
 #include "graf_cl.h"
 
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 typedef struct command {
@@ -33,7 +34,8 @@ int main(int argc, char **argv)
         usage(argc < 2 ? stderr : stdout);
         return argc < 2 ? 2 : 0;
     }
-    graf_set_log_callback(graf_log_to_stderr, NULL);
+    /* Commands print their own one-line errors; the library's log is opt-in. */
+    if (getenv("GRAF_CL_LOG_LEVEL")) graf_set_log_callback(graf_log_to_stderr, NULL);
     for (size_t i = 0; i < sizeof commands / sizeof *commands; ++i)
         if (strcmp(argv[1], commands[i].name) == 0) return commands[i].run(argc - 1, argv + 1);
     fprintf(stderr, "graf-cl: unknown command '%s'\n", argv[1]);

@@ -48,10 +48,21 @@
  * pygraf_cl/<family>.py, tests/test_<family>.py. */
 #include "graf_cl/activations.h"
 #include "graf_cl/reduce.h"
+#include "graf_cl/loss.h"
+#include "graf_cl/optim.h"
+#include "graf_cl/encoding.h"
+#include "graf_cl/sampling.h"
+#include "graf_cl/compositing.h"
+#include "graf_cl/schedule.h"
+#include "graf_cl/rng.h"
+#include "graf_cl/poses.h"
+#include "graf_cl/rays.h"
+#include "graf_cl/patch.h"
 
-/* Files: safetensors checkpoints, .npy arrays, YAML configurations. */
+/* Files: safetensors checkpoints, .npy arrays, YAML configurations, images. */
 #include "graf_cl/io.h"
 #include "graf_cl/config.h"
 #include "graf_cl/image.h"
+
 
 #endif /* GRAF_CL_H */

@@ -37,6 +37,15 @@ GRAF_API graf_status graf_softplus_backward(graf_context *ctx, double beta, doub
                                             const graf_tensor *x, const graf_tensor *dy,
                                             const graf_tensor *dx, cl_event *event);
 
+/* y = alpha·x + beta (scaling noise by its std; GRAF's rgb·2 − 1); the
+ * backward is dx = alpha·dy. In place is allowed. */
+GRAF_API graf_status graf_affine_forward(graf_context *ctx, double alpha, double beta,
+                                         const graf_tensor *x, const graf_tensor *y,
+                                         cl_event *event);
+GRAF_API graf_status graf_affine_backward(graf_context *ctx, double alpha, double beta,
+                                          const graf_tensor *x, const graf_tensor *dy,
+                                          const graf_tensor *dx, cl_event *event);
+
 #ifdef __cplusplus
 }
 #endif

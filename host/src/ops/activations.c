@@ -74,3 +74,15 @@ graf_status graf_softplus_backward(graf_context *ctx, double beta, double thresh
     graf_status st = check_softplus(ctx, beta);
     return st ? st : backward(ctx, "softplus_backward", 2, beta, threshold, x, dy, dx, ev);
 }
+
+graf_status graf_affine_forward(graf_context *ctx, double alpha, double beta, const graf_tensor *x,
+                                const graf_tensor *y, cl_event *ev)
+{
+    return forward(ctx, "affine_forward", 2, alpha, beta, x, y, ev);
+}
+
+graf_status graf_affine_backward(graf_context *ctx, double alpha, double beta, const graf_tensor *x,
+                                 const graf_tensor *dy, const graf_tensor *dx, cl_event *ev)
+{
+    return backward(ctx, "affine_backward", 2, alpha, beta, x, dy, dx, ev);
+}
