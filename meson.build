@@ -46,6 +46,7 @@ kernel_files = files(
   'kernels/poses.cl',
   'kernels/rays.cl',
   'kernels/patch.cl',
+  'kernels/scene.cl',
 )
 install_data(kernel_files, install_dir: get_option('datadir') / 'graf_cl' / 'kernels')
 
@@ -81,6 +82,14 @@ graf_cl_sources = files(
   'host/src/ops/poses.c',
   'host/src/ops/rays.c',
   'host/src/ops/patch.c',
+  'host/src/scene/scene.c',
+  'host/src/scene/bvh.c',
+  'host/src/scene/obj.c',
+  'host/src/scene/chairs.c',
+  'host/src/scene/settings.c',
+  'host/src/scene/camera.c',
+  'host/src/scene/render.c',
+  'host/src/scene/dataset.c',
 )
 
 graf_cl_lib = both_libraries('graf_cl', graf_cl_sources, embedded_kernels_c,
@@ -109,8 +118,15 @@ pkg.generate(graf_cl_lib.get_shared_lib(),
   variables: ['kernel_dir=${prefix}/' + get_option('datadir') / 'graf_cl' / 'kernels'])
 
 graf_cl_exe = executable('graf-cl',
-  files('host/graf-cl/main.c', 'host/graf-cl/cmd_devices.c', 'host/graf-cl/cmd_smoke.c',
-        'host/graf-cl/cmd_options.c', 'host/graf-cl/cmd_inspect.c'),
+  # One line per subcommand (host/graf-cl/cmd_<name>.c).
+  files(
+    'host/graf-cl/main.c',
+    'host/graf-cl/cmd_devices.c',
+    'host/graf-cl/cmd_smoke.c',
+    'host/graf-cl/cmd_options.c',
+    'host/graf-cl/cmd_inspect.c',
+    'host/graf-cl/cmd_dataset.c',
+  ),
   dependencies: [graf_cl_dep, m_dep],
   install: true)
 

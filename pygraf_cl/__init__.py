@@ -33,6 +33,7 @@ from . import rng  # noqa: E402
 from . import poses  # noqa: E402
 from . import rays  # noqa: E402
 from . import patch  # noqa: E402
+from . import scene  # noqa: E402
 
 __all__ = ["options", "program", "BuildOptions", "FEATURES", "default_queue", "kernel_dir"]
 __version__ = "0.1.0"

@@ -11,6 +11,7 @@ c_tests = [
   'test_schedule',
   'test_cameras',
   'test_rendering',
+  'test_scene',
 ]
 foreach name : c_tests
   exe = executable(name, files('c' / name + '.c'),

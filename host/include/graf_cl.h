@@ -58,6 +58,7 @@
 #include "graf_cl/poses.h"
 #include "graf_cl/rays.h"
 #include "graf_cl/patch.h"
+#include "graf_cl/scene.h"
 
 /* Files: safetensors checkpoints, .npy arrays, YAML configurations, images. */
 #include "graf_cl/io.h"
