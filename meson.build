@@ -42,6 +42,7 @@ kernel_files = files(
   'kernels/encoding.cl',
   'kernels/sampling.cl',
   'kernels/compositing.cl',
+  'kernels/mlp.cl',
   'kernels/rng.cl',
   'kernels/poses.cl',
   'kernels/rays.cl',
@@ -69,6 +70,9 @@ graf_cl_sources = files(
   'host/src/io/npy.c',
   'host/src/io/config.c',
   'host/src/io/image.cpp',
+  'host/src/models/generator.c',
+  'host/src/models/generator_forward.c',
+  'host/src/models/generator_config.c',
   'host/src/ops/elementwise.c',
   'host/src/ops/activations.c',
   'host/src/ops/reduce.c',
@@ -77,6 +81,7 @@ graf_cl_sources = files(
   'host/src/ops/encoding.c',
   'host/src/ops/sampling.c',
   'host/src/ops/compositing.c',
+  'host/src/ops/mlp.c',
   'host/src/schedule.c',
   'host/src/ops/rng.c',
   'host/src/ops/poses.c',
@@ -125,6 +130,7 @@ graf_cl_exe = executable('graf-cl',
     'host/graf-cl/cmd_smoke.c',
     'host/graf-cl/cmd_options.c',
     'host/graf-cl/cmd_inspect.c',
+    'host/graf-cl/cmd_render.c',
     'host/graf-cl/cmd_dataset.c',
   ),
   dependencies: [graf_cl_dep, m_dep],
@@ -132,6 +138,7 @@ graf_cl_exe = executable('graf-cl',
 
 if get_option('examples')
   executable('relu_demo', files('examples/relu_demo.c'), dependencies: [graf_cl_dep])
+  executable('render_demo', files('examples/render_demo.c'), dependencies: [graf_cl_dep, m_dep])
 endif
 
 if get_option('tests')

@@ -28,6 +28,7 @@ from . import optim  # noqa: E402
 from . import encoding  # noqa: E402
 from . import sampling  # noqa: E402
 from . import compositing  # noqa: E402
+from . import mlp  # noqa: E402
 from . import schedule  # noqa: E402
 from . import rng  # noqa: E402
 from . import poses  # noqa: E402

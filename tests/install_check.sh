@@ -5,6 +5,7 @@
 set -euo pipefail
 BUILD="${1:-build}"
 VENV="${2:-}"
+VENV_PY="${VENV:+$VENV/bin/}python3"
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 STAGE="$(mktemp -d)"
 trap 'rm -rf "$STAGE"' EXIT
@@ -19,6 +20,18 @@ $PC --cflags --libs graf_cl
 cc "$ROOT/examples/relu_demo.c" $($PC --cflags --libs graf_cl) -o "$STAGE/relu_demo"
 out="$(LD_LIBRARY_PATH="$($PC --variable=libdir graf_cl)" "$STAGE/relu_demo")"
 [ "$out" = "0 0 0 0 0.5 2 8" ] || { echo "install_check: relu_demo printed '$out'"; exit 1; }
+# The generator example: a checkpoint of random weights rendered to a PNG.
+"$VENV_PY" - "$STAGE/g.safetensors" "$ROOT/tests" <<'PY'
+import sys, torch
+sys.path.insert(0, sys.argv[2])
+import graf_torch
+net = graf_torch.NeRF(depth=2, width=16, input_ch=63 + 8, input_ch_views=27 + 8, skips=(0,))
+from safetensors.torch import save_file
+save_file({f"generator.{k}": v.contiguous() for k, v in net.state_dict().items()}, sys.argv[1])
+PY
+cc "$ROOT/examples/render_demo.c" $($PC --cflags --libs graf_cl) -lm -o "$STAGE/render_demo"
+LD_LIBRARY_PATH="$($PC --variable=libdir graf_cl)" "$STAGE/render_demo" "$STAGE/g.safetensors" "$STAGE/view.png" 16
+[ -s "$STAGE/view.png" ] || { echo "install_check: render_demo wrote no PNG"; exit 1; }
 kdir="$($PC --variable=kernel_dir graf_cl)"
 for f in "$ROOT"/kernels/*.cl*; do cmp -s "$f" "$kdir/$(basename "$f")" || { echo "install_check: $f not installed"; exit 1; }; done
 echo "install_check: installed library, header, pkg-config file, kernels and example: ok"

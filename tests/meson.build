@@ -12,6 +12,7 @@ c_tests = [
   'test_cameras',
   'test_rendering',
   'test_scene',
+  'test_mlp',
 ]
 foreach name : c_tests
   exe = executable(name, files('c' / name + '.c'),
@@ -19,6 +20,9 @@ foreach name : c_tests
     include_directories: include_directories('c'))
   test(name, exe, suite: 'c', env: c_test_env, timeout: 300)
 endforeach
+
+# Helper programs the pytest suite drives (not tests themselves).
+executable('generator_probe', files('c/generator_probe.c'), dependencies: [graf_cl_dep, m_dep])
 
 if get_option('python_tests')
   pytest_env = environment()

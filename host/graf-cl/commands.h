@@ -7,6 +7,7 @@ int cmd_smoke(int argc, char **argv);
 int cmd_options(int argc, char **argv);
 int cmd_kernels(int argc, char **argv);
 int cmd_inspect(int argc, char **argv);
+int cmd_render(int argc, char **argv);
 int cmd_dataset(int argc, char **argv);
 
 #endif

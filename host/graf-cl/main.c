@@ -18,6 +18,7 @@ static const command commands[] = {
     {"options", cmd_options, "print the OpenCL build options for a configuration"},
     {"kernels", cmd_kernels, "list the kernel families embedded in the library"},
     {"inspect", cmd_inspect, "list the tensors of .safetensors and .npy files"},
+    {"render", cmd_render, "render images from a generator checkpoint"},
     {"dataset", cmd_dataset, "render a chair dataset (Aubry or GRAF layout) from chairs or OBJ meshes"},
 };
 

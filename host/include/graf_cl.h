@@ -53,6 +53,7 @@
 #include "graf_cl/encoding.h"
 #include "graf_cl/sampling.h"
 #include "graf_cl/compositing.h"
+#include "graf_cl/mlp.h"
 #include "graf_cl/schedule.h"
 #include "graf_cl/rng.h"
 #include "graf_cl/poses.h"
@@ -65,5 +66,7 @@
 #include "graf_cl/config.h"
 #include "graf_cl/image.h"
 
+/* Models, assembled from the ops above. */
+#include "graf_cl/generator.h"
 
 #endif /* GRAF_CL_H */

@@ -62,6 +62,36 @@ graf_status graf_set_arg(graf_context *ctx, cl_kernel k, const char *kname, cl_u
                          size_t size, const void *value);
 graf_status graf_enqueue(graf_context *ctx, cl_kernel k, const char *kname, cl_uint dims,
                          const size_t *global, const size_t *local, cl_event *event);
+/* Kernel arguments set in order, the first failure sticking, so a launch
+ * reads as a list of arg calls followed by one status check. */
+typedef struct graf_args {
+    graf_context *ctx;
+    cl_kernel k;
+    const char *name;
+    graf_dtype dtype; /* of graf_arg_real */
+    cl_uint i;
+    graf_status st;
+} graf_args;
+void graf_arg_raw(graf_args *a, size_t size, const void *v);
+void graf_arg_u64(graf_args *a, cl_ulong v);
+void graf_arg_u32(graf_args *a, cl_uint v);
+void graf_arg_i32(graf_args *a, cl_int v);
+void graf_arg_real(graf_args *a, double v);
+/* (buffer, element offset); an absent tensor (NULL) is never read: the
+ * stand-in's buffer and offset 0 are passed in its place. */
+void graf_arg_tensor(graf_args *a, const graf_tensor *t, const graf_tensor *stand_in);
+
+/* A scalar as the kernels' `real` (float or double by dtype). */
+graf_status graf_set_real_arg(graf_context *ctx, cl_kernel k, const char *kname, cl_uint index,
+                              graf_dtype dtype, double value);
+/* A tensor argument pair (buffer, element offset) at index and index + 1. */
+graf_status graf_set_tensor_arg(graf_context *ctx, cl_kernel k, const char *kname, cl_uint index,
+                                const graf_tensor *t);
+/* One work-item per element of n, in groups of o->wg_x (n = 0: nothing runs). */
+graf_status graf_enqueue_1d(graf_context *ctx, cl_kernel k, const char *kname, size_t n,
+                            const graf_build_options *o, cl_event *event);
+/* Validates t and requires it dense (row-major, no gaps). */
+graf_status graf_check_dense(graf_context *ctx, const graf_tensor *t, const char *op, const char *name);
 /* Element offset of a validated tensor (offset / dtype size), as the kernels take it. */
 cl_ulong graf_tensor_elem_offset(const graf_tensor *t);
 /* Rounds n up to a multiple of m (m > 0); 0 on overflow. */

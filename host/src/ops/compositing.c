@@ -14,29 +14,6 @@
 #define USED_FEATURES \
     (GRAF_FEATURE_STABLE_COMPOSITING | GRAF_FEATURE_WHITE_BACKGROUND | GRAF_FEATURE_DENSITY_NOISE)
 
-typedef struct args {
-    graf_context *ctx;
-    cl_kernel k;
-    const char *name;
-    cl_uint i;
-    graf_status st;
-} args;
-
-static void arg_raw(args *a, size_t size, const void *v)
-{
-    if (!a->st) a->st = graf_set_arg(a->ctx, a->k, a->name, a->i++, size, v);
-}
-static void arg_u64(args *a, cl_ulong v) { arg_raw(a, sizeof v, &v); }
-static void arg_u32(args *a, cl_uint v) { arg_raw(a, sizeof v, &v); }
-/* (buffer, element offset); an absent tensor is never read or written: raw's
- * buffer is passed in its place. */
-static void arg_tensor(args *a, const graf_tensor *t, const graf_tensor *stand_in)
-{
-    const graf_tensor *u = t ? t : stand_in;
-    arg_raw(a, sizeof(cl_mem), &u->buffer);
-    arg_u64(a, t ? graf_tensor_elem_offset(t) : 0);
-}
-
 /* Validates t (if present, or always when required): dtype, dense, and shape
  * [d0, d1, d2][:ndim]; ndim 1 accepts any dense tensor of d0 elements. */
 static graf_status check(graf_context *ctx, const char *op, const graf_tensor *t,
@@ -116,7 +93,7 @@ static graf_build_options resolve(const graf_build_options *options, graf_dtype 
     return o;
 }
 
-static graf_status launch(args *a, size_t rays, size_t wg, cl_event *ev)
+static graf_status launch(graf_args *a, size_t rays, size_t wg, cl_event *ev)
 {
     if (a->st) return a->st;
     size_t global = graf_round_up(rays, wg);
@@ -143,22 +120,22 @@ graf_status graf_composite_forward(graf_context *ctx, const graf_build_options *
     if (!st) st = check(ctx, op, weights, "weights", 0, dt, 2, r, n, 0);
     if (st) return st;
 
-    args a = {ctx, NULL, op, 0, GRAF_SUCCESS};
+    graf_args a = {ctx, NULL, op, GRAF_DTYPE_FLOAT32, 0, GRAF_SUCCESS};
     a.st = graf_get_kernel(ctx, "compositing", &o, op, &a.k);
     cl_uint mask = (depth ? OUT_DEPTH : 0) | (acc ? OUT_ACC : 0) | (disp ? OUT_DISP : 0) |
                    (weights ? OUT_WEIGHTS : 0);
-    arg_u64(&a, r);
-    arg_u32(&a, (cl_uint)n);
-    arg_tensor(&a, raw, NULL);
-    arg_tensor(&a, z_vals, NULL);
-    arg_tensor(&a, rays_d, NULL);
-    arg_tensor(&a, noise, raw);
-    arg_u32(&a, mask);
-    arg_tensor(&a, rgb, NULL);
-    arg_tensor(&a, depth, raw);
-    arg_tensor(&a, acc, raw);
-    arg_tensor(&a, disp, raw);
-    arg_tensor(&a, weights, raw);
+    graf_arg_u64(&a, r);
+    graf_arg_u32(&a, (cl_uint)n);
+    graf_arg_tensor(&a, raw, NULL);
+    graf_arg_tensor(&a, z_vals, NULL);
+    graf_arg_tensor(&a, rays_d, NULL);
+    graf_arg_tensor(&a, noise, raw);
+    graf_arg_u32(&a, mask);
+    graf_arg_tensor(&a, rgb, NULL);
+    graf_arg_tensor(&a, depth, raw);
+    graf_arg_tensor(&a, acc, raw);
+    graf_arg_tensor(&a, disp, raw);
+    graf_arg_tensor(&a, weights, raw);
     return launch(&a, r, o.wg_x, ev);
 }
 
@@ -189,21 +166,21 @@ graf_status graf_composite_backward(graf_context *ctx, const graf_build_options 
                              "%s: 'd_raw' overlaps '%s' (it is scratch between passes)", op,
                              in_names[i]);
 
-    args a = {ctx, NULL, op, 0, GRAF_SUCCESS};
+    graf_args a = {ctx, NULL, op, GRAF_DTYPE_FLOAT32, 0, GRAF_SUCCESS};
     a.st = graf_get_kernel(ctx, "compositing", &o, op, &a.k);
     cl_uint mask = (d_rgb ? GRAD_RGB : 0) | (d_depth ? GRAD_DEPTH : 0) | (d_acc ? GRAD_ACC : 0) |
                    (d_disp ? GRAD_DISP : 0);
-    arg_u64(&a, r);
-    arg_u32(&a, (cl_uint)n);
-    arg_tensor(&a, raw, NULL);
-    arg_tensor(&a, z_vals, NULL);
-    arg_tensor(&a, rays_d, NULL);
-    arg_tensor(&a, noise, raw);
-    arg_u32(&a, mask);
-    arg_tensor(&a, d_rgb, raw);
-    arg_tensor(&a, d_depth, raw);
-    arg_tensor(&a, d_acc, raw);
-    arg_tensor(&a, d_disp, raw);
-    arg_tensor(&a, d_raw, NULL);
+    graf_arg_u64(&a, r);
+    graf_arg_u32(&a, (cl_uint)n);
+    graf_arg_tensor(&a, raw, NULL);
+    graf_arg_tensor(&a, z_vals, NULL);
+    graf_arg_tensor(&a, rays_d, NULL);
+    graf_arg_tensor(&a, noise, raw);
+    graf_arg_u32(&a, mask);
+    graf_arg_tensor(&a, d_rgb, raw);
+    graf_arg_tensor(&a, d_depth, raw);
+    graf_arg_tensor(&a, d_acc, raw);
+    graf_arg_tensor(&a, d_disp, raw);
+    graf_arg_tensor(&a, d_raw, NULL);
     return launch(&a, r, o.wg_x, ev);
 }

@@ -1,16 +1,6 @@
 /* patch.c — host wrappers of kernels/patch.cl. */
 #include "../internal.h"
 
-static graf_status check_dense(graf_context *ctx, const graf_tensor *t, const char *op,
-                               const char *name)
-{
-    graf_status st = graf_tensor_validate(ctx, t, name);
-    if (st) return st;
-    if (!graf_tensor_is_contiguous(t))
-        return graf_fail(ctx, GRAF_ERROR_NOT_CONTIGUOUS, "%s: tensor '%s' must be dense", op, name);
-    return GRAF_SUCCESS;
-}
-
 /* `count` elements of `esize` bytes at byte `offset` must lie inside buffer. */
 static graf_status check_raw(graf_context *ctx, const char *op, const char *name, cl_mem buffer,
                              size_t offset, size_t count, size_t esize)
@@ -39,8 +29,8 @@ static graf_status extract(graf_context *ctx, const char *name, cl_mem images,
                            const graf_tensor *params, cl_mem indices, size_t indices_offset,
                            const graf_tensor *out, cl_event *ev)
 {
-    graf_status st = check_dense(ctx, params, name, "params");
-    if (!st) st = check_dense(ctx, out, name, "out");
+    graf_status st = graf_check_dense(ctx, params, name, "params");
+    if (!st) st = graf_check_dense(ctx, out, name, "out");
     if (st) return st;
     size_t N = nhwc[0], H = nhwc[1], W = nhwc[2], C = nhwc[3];
     if (params->ndim != 2 || params->shape[1] != 3)
@@ -96,8 +86,8 @@ graf_status graf_patch_extract(graf_context *ctx, const graf_tensor *images,
 {
     const char *name = "patch_extract";
     if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", name);
-    graf_status st = check_dense(ctx, images, name, "images");
-    if (!st) st = check_dense(ctx, params, name, "params");
+    graf_status st = graf_check_dense(ctx, images, name, "images");
+    if (!st) st = graf_check_dense(ctx, params, name, "params");
     if (st) return st;
     if (images->ndim != 4)
         return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: 'images' must be [N, H, W, C]", name);

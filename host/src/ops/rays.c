@@ -3,21 +3,11 @@
 
 #include <math.h>
 
-static graf_status check_dense(graf_context *ctx, const graf_tensor *t, const char *op,
-                               const char *name)
-{
-    graf_status st = graf_tensor_validate(ctx, t, name);
-    if (st) return st;
-    if (!graf_tensor_is_contiguous(t))
-        return graf_fail(ctx, GRAF_ERROR_NOT_CONTIGUOUS, "%s: tensor '%s' must be dense", op, name);
-    return GRAF_SUCCESS;
-}
-
 /* t must be dense [d0, d1, d2] of the given dtype. */
 static graf_status check_shape3(graf_context *ctx, const char *op, const graf_tensor *t,
                                 const char *name, size_t d0, size_t d1, size_t d2, graf_dtype dtype)
 {
-    graf_status st = check_dense(ctx, t, op, name);
+    graf_status st = graf_check_dense(ctx, t, op, name);
     if (st) return st;
     if (t->ndim != 3 || t->shape[0] != d0 || t->shape[1] != d1 || t->shape[2] != d2)
         return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: '%s' must be [%zu, %zu, %zu]", op, name,
@@ -32,7 +22,7 @@ static graf_status check_camera(graf_context *ctx, const char *op, const graf_te
                                 size_t H, size_t W, double focal)
 {
     if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
-    graf_status st = check_dense(ctx, c2w, op, "c2w");
+    graf_status st = graf_check_dense(ctx, c2w, op, "c2w");
     if (st) return st;
     if (c2w->ndim != 3 || (c2w->shape[1] != 3 && c2w->shape[1] != 4) || c2w->shape[2] != 4)
         return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: 'c2w' must be [B, 3, 4] or [B, 4, 4]",
@@ -61,32 +51,6 @@ static size_t mul_or_zero(size_t a, size_t b)
     return (b && a > SIZE_MAX / b) ? 0 : a * b;
 }
 
-static graf_status set_real(graf_context *ctx, cl_kernel k, const char *name, cl_uint i,
-                            graf_dtype dtype, double v)
-{
-    if (dtype == GRAF_DTYPE_FLOAT64) {
-        cl_double d = v;
-        return graf_set_arg(ctx, k, name, i, sizeof d, &d);
-    }
-    cl_float f = (cl_float)v;
-    return graf_set_arg(ctx, k, name, i, sizeof f, &f);
-}
-
-static graf_status set_tensor(graf_context *ctx, cl_kernel k, const char *name, cl_uint i,
-                              const graf_tensor *t)
-{
-    cl_ulong off = graf_tensor_elem_offset(t);
-    graf_status st = graf_set_arg(ctx, k, name, i, sizeof(cl_mem), &t->buffer);
-    return st ? st : graf_set_arg(ctx, k, name, i + 1, sizeof off, &off);
-}
-
-static graf_status enqueue_1d(graf_context *ctx, cl_kernel k, const char *name, size_t n,
-                              const graf_build_options *o, cl_event *ev)
-{
-    size_t local = o->wg_x, global = graf_round_up(n, local);
-    if (n && !global) return graf_fail(ctx, GRAF_ERROR_SIZE_OVERFLOW, "%s: global size", name);
-    return graf_enqueue(ctx, k, name, 1, &global, &local, ev);
-}
 
 graf_status graf_rays_full(graf_context *ctx, const graf_tensor *c2w, size_t H, size_t W,
                            double focal, const graf_tensor *rays_o, const graf_tensor *rays_d,
@@ -112,12 +76,12 @@ graf_status graf_rays_full(graf_context *ctx, const graf_tensor *c2w, size_t H, 
     if (!st) st = graf_set_arg(ctx, k, name, 1, sizeof H64, &H64);
     if (!st) st = graf_set_arg(ctx, k, name, 2, sizeof W64, &W64);
     if (!st) st = graf_set_arg(ctx, k, name, 3, sizeof rows, &rows);
-    if (!st) st = set_real(ctx, k, name, 4, o.dtype, focal);
-    if (!st) st = set_tensor(ctx, k, name, 5, c2w);
-    if (!st) st = set_tensor(ctx, k, name, 7, rays_o);
-    if (!st) st = set_tensor(ctx, k, name, 9, rays_d);
+    if (!st) st = graf_set_real_arg(ctx, k, name, 4, o.dtype, focal);
+    if (!st) st = graf_set_tensor_arg(ctx, k, name, 5, c2w);
+    if (!st) st = graf_set_tensor_arg(ctx, k, name, 7, rays_o);
+    if (!st) st = graf_set_tensor_arg(ctx, k, name, 9, rays_d);
     if (st) return st;
-    return enqueue_1d(ctx, k, name, n, &o, ev);
+    return graf_enqueue_1d(ctx, k, name, n, &o, ev);
 }
 
 graf_status graf_rays_patch(graf_context *ctx, const graf_tensor *c2w, const graf_tensor *params,
@@ -132,7 +96,7 @@ graf_status graf_rays_patch(graf_context *ctx, const graf_tensor *c2w, const gra
     size_t B = c2w->shape[0], KK = mul_or_zero(K, K), n = mul_or_zero(B, KK);
     if (!KK || (B && !n) || !mul_or_zero(n ? n : 1, 3) || !mul_or_zero(H, W))
         return graf_fail(ctx, GRAF_ERROR_SIZE_OVERFLOW, "%s: sizes overflow", name);
-    st = check_dense(ctx, params, name, "params");
+    st = graf_check_dense(ctx, params, name, "params");
     if (st) return st;
     if (params->ndim != 2 || params->shape[0] != B || params->shape[1] != 3)
         return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: 'params' must be [%zu, 3]", name, B);
@@ -154,13 +118,13 @@ graf_status graf_rays_patch(graf_context *ctx, const graf_tensor *c2w, const gra
     if (!st) st = graf_set_arg(ctx, k, name, 2, sizeof H64, &H64);
     if (!st) st = graf_set_arg(ctx, k, name, 3, sizeof W64, &W64);
     if (!st) st = graf_set_arg(ctx, k, name, 4, sizeof rows, &rows);
-    if (!st) st = set_real(ctx, k, name, 5, o.dtype, focal);
-    if (!st) st = set_tensor(ctx, k, name, 6, c2w);
-    if (!st) st = set_tensor(ctx, k, name, 8, params);
-    if (!st) st = set_tensor(ctx, k, name, 10, rays_o);
-    if (!st) st = set_tensor(ctx, k, name, 12, rays_d);
+    if (!st) st = graf_set_real_arg(ctx, k, name, 5, o.dtype, focal);
+    if (!st) st = graf_set_tensor_arg(ctx, k, name, 6, c2w);
+    if (!st) st = graf_set_tensor_arg(ctx, k, name, 8, params);
+    if (!st) st = graf_set_tensor_arg(ctx, k, name, 10, rays_o);
+    if (!st) st = graf_set_tensor_arg(ctx, k, name, 12, rays_d);
     if (st) return st;
-    return enqueue_1d(ctx, k, name, n, &o, ev);
+    return graf_enqueue_1d(ctx, k, name, n, &o, ev);
 }
 
 graf_status graf_patch_params(graf_context *ctx, double min_scale, double max_scale,
@@ -169,8 +133,8 @@ graf_status graf_patch_params(graf_context *ctx, double min_scale, double max_sc
     const char *name = "patch_params";
     if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", name);
     graf_status st = check_scales(ctx, name, min_scale, max_scale);
-    if (!st) st = check_dense(ctx, uniforms, name, "uniforms");
-    if (!st) st = check_dense(ctx, params, name, "params");
+    if (!st) st = graf_check_dense(ctx, uniforms, name, "uniforms");
+    if (!st) st = graf_check_dense(ctx, params, name, "params");
     if (st) return st;
     if (uniforms->ndim != 2 || uniforms->shape[1] != 3)
         return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: 'uniforms' must be [B, 3]", name);
@@ -187,12 +151,12 @@ graf_status graf_patch_params(graf_context *ctx, double min_scale, double max_sc
     if (st) return st;
     cl_ulong B = uniforms->shape[0];
     st = graf_set_arg(ctx, k, name, 0, sizeof B, &B);
-    if (!st) st = set_real(ctx, k, name, 1, o.dtype, min_scale);
-    if (!st) st = set_real(ctx, k, name, 2, o.dtype, max_scale);
-    if (!st) st = set_tensor(ctx, k, name, 3, uniforms);
-    if (!st) st = set_tensor(ctx, k, name, 5, params);
+    if (!st) st = graf_set_real_arg(ctx, k, name, 1, o.dtype, min_scale);
+    if (!st) st = graf_set_real_arg(ctx, k, name, 2, o.dtype, max_scale);
+    if (!st) st = graf_set_tensor_arg(ctx, k, name, 3, uniforms);
+    if (!st) st = graf_set_tensor_arg(ctx, k, name, 5, params);
     if (st) return st;
-    return enqueue_1d(ctx, k, name, (size_t)B, &o, ev);
+    return graf_enqueue_1d(ctx, k, name, (size_t)B, &o, ev);
 }
 
 graf_status graf_patch_min_scale(uint64_t iteration, double min_scale, double max_scale,

@@ -12,16 +12,6 @@ size_t graf_reduce_sum_scratch_elements(size_t n)
     return groups ? groups : 1;
 }
 
-static graf_status check_dense(graf_context *ctx, const graf_tensor *t, const char *op,
-                               const char *name)
-{
-    graf_status st = graf_tensor_validate(ctx, t, name);
-    if (st != GRAF_SUCCESS) return st;
-    if (!graf_tensor_is_contiguous(t))
-        return graf_fail(ctx, GRAF_ERROR_NOT_CONTIGUOUS, "%s: tensor '%s' must be dense", op, name);
-    return GRAF_SUCCESS;
-}
-
 /* One pass: groups of REDUCE_WG items each sum `chunk` elements of x. */
 static graf_status partial_pass(graf_context *ctx, cl_kernel k, const graf_tensor *x, size_t n,
                                 size_t chunk, const graf_tensor *out, cl_event *ev)
@@ -46,9 +36,9 @@ graf_status graf_reduce_sum(graf_context *ctx, const graf_tensor *x, const graf_
                             const graf_tensor *y, cl_event *ev)
 {
     if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "reduce_sum: context is NULL");
-    graf_status st = check_dense(ctx, x, "reduce_sum", "x");
-    if (!st) st = check_dense(ctx, scratch, "reduce_sum", "scratch");
-    if (!st) st = check_dense(ctx, y, "reduce_sum", "y");
+    graf_status st = graf_check_dense(ctx, x, "reduce_sum", "x");
+    if (!st) st = graf_check_dense(ctx, scratch, "reduce_sum", "scratch");
+    if (!st) st = graf_check_dense(ctx, y, "reduce_sum", "y");
     if (st) return st;
     size_t n = graf_tensor_numel(x);
     size_t groups = graf_reduce_sum_scratch_elements(n);
@@ -78,8 +68,8 @@ graf_status graf_reduce_sum_rows(graf_context *ctx, const graf_tensor *x, const 
                                  cl_event *ev)
 {
     if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "reduce_sum_rows: context is NULL");
-    graf_status st = check_dense(ctx, x, "reduce_sum_rows", "x");
-    if (!st) st = check_dense(ctx, y, "reduce_sum_rows", "y");
+    graf_status st = graf_check_dense(ctx, x, "reduce_sum_rows", "x");
+    if (!st) st = graf_check_dense(ctx, y, "reduce_sum_rows", "y");
     if (st) return st;
     if (x->ndim != 2)
         return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "reduce_sum_rows: x must be 2-D, is %d-D",

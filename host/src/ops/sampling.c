@@ -4,36 +4,6 @@
 #include <math.h>
 
 /* Kernel arguments in order; the first failure sticks. */
-typedef struct args {
-    graf_context *ctx;
-    cl_kernel k;
-    const char *name;
-    graf_dtype dtype;
-    cl_uint i;
-    graf_status st;
-} args;
-
-static void arg_raw(args *a, size_t size, const void *v)
-{
-    if (!a->st) a->st = graf_set_arg(a->ctx, a->k, a->name, a->i++, size, v);
-}
-static void arg_u64(args *a, cl_ulong v) { arg_raw(a, sizeof v, &v); }
-static void arg_u32(args *a, cl_uint v) { arg_raw(a, sizeof v, &v); }
-static void arg_i32(args *a, cl_int v) { arg_raw(a, sizeof v, &v); }
-static void arg_real(args *a, double v)
-{
-    cl_float f = (cl_float)v;
-    if (a->dtype == GRAF_DTYPE_FLOAT64) arg_raw(a, sizeof v, &v);
-    else arg_raw(a, sizeof f, &f);
-}
-/* (buffer, element offset); an absent tensor is never read: `stand_in` is passed. */
-static void arg_tensor(args *a, const graf_tensor *t, const graf_tensor *stand_in)
-{
-    const graf_tensor *u = t ? t : stand_in;
-    arg_raw(a, sizeof(cl_mem), &u->buffer);
-    arg_u64(a, t ? graf_tensor_elem_offset(t) : 0);
-}
-
 /* Validates t: not NULL, `dtype`, dense, shape (d0, d1[, d2]) for ndim 2 or 3. */
 static graf_status check(graf_context *ctx, const char *op, const graf_tensor *t,
                          const char *name, graf_dtype dtype, int ndim, size_t d0, size_t d1,
@@ -84,7 +54,7 @@ static graf_status check_rows(graf_context *ctx, const char *op, const graf_tens
 }
 
 static graf_status begin(graf_context *ctx, const graf_build_options *options, graf_dtype dtype,
-                         const char *name, args *a, size_t *wg)
+                         const char *name, graf_args *a, size_t *wg)
 {
     graf_build_options o = options ? *options : graf_build_options_default();
     o.dtype = dtype;
@@ -99,7 +69,7 @@ static graf_status begin(graf_context *ctx, const graf_build_options *options, g
     return a->st;
 }
 
-static graf_status finish(args *a, size_t rays, size_t wg, cl_event *ev)
+static graf_status finish(graf_args *a, size_t rays, size_t wg, cl_event *ev)
 {
     if (a->st) return a->st;
     size_t global = graf_round_up(rays, wg);
@@ -144,22 +114,22 @@ graf_status graf_sample_stratified(graf_context *ctx, const graf_build_options *
     if (!st) st = check(ctx, op, pts, "pts", dt, 3, r, n, 3);
     if (!st) st = check(ctx, op, viewdirs, "viewdirs", dt, 2, r, 3, 0);
     if (st) return st;
-    args a;
+    graf_args a;
     size_t wg;
     if (begin(ctx, options, dt, op, &a, &wg)) return a.st;
-    arg_u64(&a, r);
-    arg_u32(&a, (cl_uint)n);
-    arg_real(&a, near);
-    arg_real(&a, far);
-    arg_i32(&a, lindisp != 0);
-    arg_real(&a, r_max);
-    arg_i32(&a, u != NULL);
-    arg_tensor(&a, rays_o, NULL);
-    arg_tensor(&a, rays_d, NULL);
-    arg_tensor(&a, u, rays_o);
-    arg_tensor(&a, z_vals, NULL);
-    arg_tensor(&a, pts, NULL);
-    arg_tensor(&a, viewdirs, NULL);
+    graf_arg_u64(&a, r);
+    graf_arg_u32(&a, (cl_uint)n);
+    graf_arg_real(&a, near);
+    graf_arg_real(&a, far);
+    graf_arg_i32(&a, lindisp != 0);
+    graf_arg_real(&a, r_max);
+    graf_arg_i32(&a, u != NULL);
+    graf_arg_tensor(&a, rays_o, NULL);
+    graf_arg_tensor(&a, rays_d, NULL);
+    graf_arg_tensor(&a, u, rays_o);
+    graf_arg_tensor(&a, z_vals, NULL);
+    graf_arg_tensor(&a, pts, NULL);
+    graf_arg_tensor(&a, viewdirs, NULL);
     return finish(&a, r, wg, ev);
 }
 
@@ -177,15 +147,15 @@ graf_status graf_sample_points(graf_context *ctx, const graf_build_options *opti
     if (!st) st = check(ctx, op, rays_d, "rays_d", dt, 2, r, 3, 0);
     if (!st) st = check(ctx, op, pts, "pts", dt, 3, r, n, 3);
     if (st) return st;
-    args a;
+    graf_args a;
     size_t wg;
     if (begin(ctx, options, dt, op, &a, &wg)) return a.st;
-    arg_u64(&a, r);
-    arg_u32(&a, (cl_uint)n);
-    arg_tensor(&a, rays_o, NULL);
-    arg_tensor(&a, rays_d, NULL);
-    arg_tensor(&a, z_vals, NULL);
-    arg_tensor(&a, pts, NULL);
+    graf_arg_u64(&a, r);
+    graf_arg_u32(&a, (cl_uint)n);
+    graf_arg_tensor(&a, rays_o, NULL);
+    graf_arg_tensor(&a, rays_d, NULL);
+    graf_arg_tensor(&a, z_vals, NULL);
+    graf_arg_tensor(&a, pts, NULL);
     return finish(&a, r, wg, ev);
 }
 
@@ -201,13 +171,13 @@ graf_status graf_sample_midpoints(graf_context *ctx, const graf_build_options *o
     st = check(ctx, op, z_vals, "z_vals", dt, 2, r, n, 0);
     if (!st) st = check(ctx, op, mids, "mids", dt, 2, r, n - 1, 0);
     if (st) return st;
-    args a;
+    graf_args a;
     size_t wg;
     if (begin(ctx, options, dt, op, &a, &wg)) return a.st;
-    arg_u64(&a, r);
-    arg_u32(&a, (cl_uint)n);
-    arg_tensor(&a, z_vals, NULL);
-    arg_tensor(&a, mids, NULL);
+    graf_arg_u64(&a, r);
+    graf_arg_u32(&a, (cl_uint)n);
+    graf_arg_tensor(&a, z_vals, NULL);
+    graf_arg_tensor(&a, mids, NULL);
     return finish(&a, r, wg, ev);
 }
 
@@ -227,19 +197,19 @@ graf_status graf_sample_pdf(graf_context *ctx, const graf_build_options *options
     if (!st && u) st = check(ctx, op, u, "u", dt, 2, r, ni, 0);
     if (!st) st = check(ctx, op, samples, "samples", dt, 2, r, ni, 0);
     if (st) return st;
-    args a;
+    graf_args a;
     size_t wg;
     if (begin(ctx, options, dt, op, &a, &wg)) return a.st;
-    arg_u64(&a, r);
-    arg_u32(&a, (cl_uint)nb);
-    arg_u32(&a, (cl_uint)ni);
-    arg_i32(&a, u != NULL);
-    arg_tensor(&a, bins, NULL);
-    arg_u64(&a, b_stride);
-    arg_tensor(&a, weights, NULL);
-    arg_u64(&a, w_stride);
-    arg_tensor(&a, u, weights);
-    arg_tensor(&a, samples, NULL);
+    graf_arg_u64(&a, r);
+    graf_arg_u32(&a, (cl_uint)nb);
+    graf_arg_u32(&a, (cl_uint)ni);
+    graf_arg_i32(&a, u != NULL);
+    graf_arg_tensor(&a, bins, NULL);
+    graf_arg_u64(&a, b_stride);
+    graf_arg_tensor(&a, weights, NULL);
+    graf_arg_u64(&a, w_stride);
+    graf_arg_tensor(&a, u, weights);
+    graf_arg_tensor(&a, samples, NULL);
     return finish(&a, r, wg, ev);
 }
 
@@ -257,14 +227,14 @@ graf_status graf_sample_merge(graf_context *ctx, const graf_build_options *optio
     if (!st) st = check(ctx, op, b_in, "b", dt, 2, r, nb, 0);
     if (!st) st = check(ctx, op, out, "out", dt, 2, r, na + nb, 0);
     if (st) return st;
-    args a;
+    graf_args a;
     size_t wg;
     if (begin(ctx, options, dt, op, &a, &wg)) return a.st;
-    arg_u64(&a, r);
-    arg_u32(&a, (cl_uint)na);
-    arg_u32(&a, (cl_uint)nb);
-    arg_tensor(&a, a_in, NULL);
-    arg_tensor(&a, b_in, NULL);
-    arg_tensor(&a, out, NULL);
+    graf_arg_u64(&a, r);
+    graf_arg_u32(&a, (cl_uint)na);
+    graf_arg_u32(&a, (cl_uint)nb);
+    graf_arg_tensor(&a, a_in, NULL);
+    graf_arg_tensor(&a, b_in, NULL);
+    graf_arg_tensor(&a, out, NULL);
     return finish(&a, r, wg, ev);
 }
