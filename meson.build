@@ -47,6 +47,9 @@ kernel_files = files(
   'kernels/poses.cl',
   'kernels/rays.cl',
   'kernels/patch.cl',
+  'kernels/conv.cl',
+  'kernels/norm.cl',
+  'kernels/spectral_norm.cl',
   'kernels/scene.cl',
 )
 install_data(kernel_files, install_dir: get_option('datadir') / 'graf_cl' / 'kernels')
@@ -87,6 +90,9 @@ graf_cl_sources = files(
   'host/src/ops/poses.c',
   'host/src/ops/rays.c',
   'host/src/ops/patch.c',
+  'host/src/ops/conv.c',
+  'host/src/ops/norm.c',
+  'host/src/ops/spectral_norm.c',
   'host/src/scene/scene.c',
   'host/src/scene/bvh.c',
   'host/src/scene/obj.c',

@@ -34,7 +34,11 @@ from . import rng  # noqa: E402
 from . import poses  # noqa: E402
 from . import rays  # noqa: E402
 from . import patch  # noqa: E402
+from . import conv  # noqa: E402
+from . import norm  # noqa: E402
+from . import spectral_norm  # noqa: E402
 from . import scene  # noqa: E402
+from . import discriminator  # noqa: E402
 
 __all__ = ["options", "program", "BuildOptions", "FEATURES", "default_queue", "kernel_dir"]
 __version__ = "0.1.0"

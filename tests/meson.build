@@ -12,6 +12,7 @@ c_tests = [
   'test_cameras',
   'test_rendering',
   'test_scene',
+  'test_conv',
   'test_mlp',
 ]
 foreach name : c_tests

@@ -59,6 +59,9 @@
 #include "graf_cl/poses.h"
 #include "graf_cl/rays.h"
 #include "graf_cl/patch.h"
+#include "graf_cl/conv.h"
+#include "graf_cl/norm.h"
+#include "graf_cl/spectral_norm.h"
 #include "graf_cl/scene.h"
 
 /* Files: safetensors checkpoints, .npy arrays, YAML configurations, images. */

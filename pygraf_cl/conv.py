@@ -1,0 +1,424 @@
+"""Wrappers of kernels/conv.cl (C: host/src/ops/conv.c): 2-D convolution.
+
+Layouts as PyTorch: x [N, Cin, H, W], weight [Cout, Cin, KH, KW], y [N, Cout,
+OH, OW], OH = (H + 2*ph - KH) // sh + 1; zero padding, no dilation or groups.
+
+Each op packs its operands into a workspace first (zero-padded copies of the
+activations, weight panels; see kernels/conv.cl for which op uses which) and
+then runs one register-tiled kernel; ``workspace_elements`` says how big the
+workspace must be, and a wrapper allocates one when none is passed (pass one
+to avoid an allocation, and its first-touch page faults, per call).
+``tile=(tile_m, tile_n, wg_x)`` overrides the compile-time tiling
+(benchmarks); None takes the defaults (``default_tile``), which is what
+host/src/ops/conv.c uses too: both sides compute the same geometry.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import pyopencl.array as cla
+
+from .options import BuildOptions
+from .program import buffer_and_offset, get_kernel, kernel_dir, round_up
+
+PACK_WG = 64  # local size of the packing kernels (as host/src/ops/conv.c)
+TILE_WG = 16  # local size (along dim 1) of the register-tile packing kernels
+DEFAULT_WG_X = 4
+MAX_INDEX = 2**32 - 1  # the kernels index with 32-bit unsigned integers
+
+_kernels = {}
+
+
+def _get_kernel(context, name, options):
+    """program.get_kernel, memoised per (context, kernel folder, name, options):
+    get_kernel re-reads and re-scans the source on every call (about 1 ms for
+    conv.cl), which would dominate small layers."""
+    key = (context.int_ptr, kernel_dir(), name, options)
+    k = _kernels.get(key)
+    if k is None:
+        k = _kernels[key] = get_kernel(context, "conv", name, options)
+    return k
+
+
+def vector_width(dtype):
+    return 8 if np.dtype(dtype) == np.float64 else 16
+
+
+def default_tile(dtype, lanes):
+    """(tile_m, tile_n, wg_x) for an op whose vector lanes run over `lanes`
+    channels (Cout for forward and weight gradient, Cin for input gradient):
+    up to 4 vectors of channels, no more than needed, and as many pixels as
+    keep the accumulators in registers (20 at 64 x 5). As host/src/ops/conv.c."""
+    vw = vector_width(dtype)
+    vectors = min(4, -(-lanes // vw))
+    return vw * vectors, (8, 8, 6, 5)[vectors - 1], DEFAULT_WG_X
+
+
+def _pair(v, name):
+    if isinstance(v, (tuple, list)):
+        if len(v) != 2:
+            raise ValueError(f"conv2d: '{name}' must be an int or a pair, got {v!r}")
+        a, b = int(v[0]), int(v[1])
+    else:
+        a = b = int(v)
+    return a, b
+
+
+@dataclass(frozen=True)
+class Geometry:
+    N: int
+    Cin: int
+    H: int
+    W: int
+    Cout: int
+    KH: int
+    KW: int
+    sh: int
+    sw: int
+    ph: int
+    pw: int
+    OH: int
+    OW: int
+    tile_m: int
+    tile_n: int
+    wg_x: int
+    vw: int  # vector width of the dtype
+
+    @property
+    def dw_cin(self):
+        """The weight gradient runs with lanes over Cin (else over Cout)."""
+        return self.Cin >= self.vw
+
+    @property
+    def dx_rows(self):
+        """The input gradient runs with lanes over pixels of a row (few Cin)."""
+        return self.Cin < self.vw
+
+    # backward-input, rows mode: dy packed NCHW [N][Cout][OHp][OWq]
+    @property
+    def col_blocks(self):
+        return -(-(-(-self.W // self.sw)) // self.vw)
+
+    @property
+    def OWq(self):
+        return self.PL + (self.sw - 1 + self.pw) // self.sw + self.col_blocks * self.vw
+
+    # forward / backward-weight packed input [N][Hp][Wp][Cin]
+    @property
+    def Hp(self):
+        return (self.OH - 1) * self.sh + self.KH
+
+    @property
+    def Wp(self):
+        return (self.OW - 1) * self.sw + self.KW
+
+    # backward-input packed dy [N][OHp][OWp][Cout]
+    @property
+    def PT(self):
+        return max(0, self.KH - 1 - self.ph) // self.sh
+
+    @property
+    def PL(self):
+        return max(0, self.KW - 1 - self.pw) // self.sw
+
+    @property
+    def OHp(self):
+        return self.PT + max(self.OH, (self.H - 1 + self.ph) // self.sh + 1)
+
+    @property
+    def OWp(self):
+        return self.PL + max(self.OW, (self.W - 1 + self.pw) // self.sw + 1)
+
+    @property
+    def cout_blocks(self):
+        return -(-self.Cout // self.tile_m)
+
+    @property
+    def cin_blocks(self):
+        return -(-self.Cin // self.tile_m)
+
+    @property
+    def cin_padded(self):
+        return self.cin_blocks * self.tile_m
+
+    # weight gradient, lanes over Cin: phase-split blocked input
+    @property
+    def Hq(self):
+        return -(-self.Hp // self.sh)
+
+    @property
+    def Wq(self):
+        return -(-self.Wp // self.sw)
+
+    def parts(self, op):
+        """Element counts of the workspace parts, in order."""
+        t = self.tile_m
+        if op == "forward":
+            return (self.N * self.Hp * self.Wp * self.Cin,
+                    self.cout_blocks * self.KH * self.KW * self.Cin * t)
+        if op == "backward_input":
+            if self.dx_rows:  # padded NCHW dy only; the weight is read as it is
+                return (self.N * self.Cout * self.OHp * self.OWq, 0)
+            return (self.N * self.OHp * self.OWp * self.Cout,
+                    self.cin_blocks * self.KH * self.KW * self.Cout * t)
+        if op == "backward_weight":
+            if self.dw_cin:  # x phase-split in channel blocks, dy unpadded
+                return (self.cin_blocks * self.N * self.sh * self.sw * self.Hq * self.Wq * t,
+                        self.N * self.OH * self.OW * self.Cout)
+            return (self.N * self.Hp * self.Wp * self.Cin,
+                    self.N * self.OH * self.OW * self.cout_blocks * t)
+        raise ValueError(f"conv2d: unknown op '{op}'")
+
+    def options(self, dtype):
+        return BuildOptions(dtype=dtype, wg_x=self.wg_x, tile_m=self.tile_m, tile_n=self.tile_n)
+
+
+OPS = ("forward", "backward_input", "backward_weight")
+
+
+def row_tile(ncol, tn):
+    """Of tn, tn-1, tn-2 (>= 1), the one that wastes fewest pixels when rows
+    of ncol are cut into blocks (ties: the larger). As host/src/ops/conv.c."""
+    best = tn
+    for t in range(tn, max(tn - 3, 0), -1):
+        if -(-ncol // t) * t - ncol < -(-ncol // best) * best - ncol:
+            best = t
+    return best
+
+
+def geometry(x_shape, w_shape, stride=1, padding=0, dtype=np.float32, tile=None, op="forward"):
+    """Checks shapes and returns the Geometry of `op` (raises ValueError naming
+    the argument). tile None: default_tile for the op's lane channels."""
+    if op not in OPS:
+        raise ValueError(f"conv2d: unknown op '{op}', expected one of {OPS}")
+    if len(x_shape) != 4:
+        raise ValueError(f"conv2d: 'x' must be 4-D [N, Cin, H, W], is {len(x_shape)}-D")
+    if len(w_shape) != 4:
+        raise ValueError(f"conv2d: 'weight' must be 4-D [Cout, Cin, KH, KW], is {len(w_shape)}-D")
+    N, Cin, H, W = (int(v) for v in x_shape)
+    Cout, Cin_w, KH, KW = (int(v) for v in w_shape)
+    if Cin_w != Cin:
+        raise ValueError(f"conv2d: 'weight' has {Cin_w} input channels, 'x' has {Cin}")
+    if min(N, Cin, H, W, Cout, KH, KW) < 1:
+        raise ValueError(f"conv2d: empty shape x {tuple(x_shape)}, weight {tuple(w_shape)}")
+    sh, sw = _pair(stride, "stride")
+    ph, pw = _pair(padding, "padding")
+    if sh < 1 or sw < 1:
+        raise ValueError(f"conv2d: 'stride' must be >= 1, got {(sh, sw)}")
+    if ph < 0 or pw < 0:
+        raise ValueError(f"conv2d: 'padding' must be >= 0, got {(ph, pw)}")
+    if H + 2 * ph < KH or W + 2 * pw < KW:
+        raise ValueError(f"conv2d: kernel {KH}x{KW} larger than the padded input "
+                         f"{H + 2 * ph}x{W + 2 * pw}")
+    vw = vector_width(dtype)
+    lanes = Cin if op == "backward_input" or (op == "backward_weight" and Cin >= vw) else Cout
+    if tile is None:
+        tm, tn, wg = default_tile(dtype, lanes)
+        if op == "forward" and Cin * KH * KW < 128 and tm > 2 * vw:
+            tm, tn = 2 * vw, 8  # a short reduction: more, smaller tiles (measured on 3->128)
+        if op == "backward_input" and Cin < vw:  # rows mode: 4 rows x min(Cin, 8) channels
+            tm, tn = 4 * vw, min(Cin, 8)
+        elif op == "backward_input":  # tiles of one phase row: waste no pixels if possible
+            tn = row_tile(-(-W // sw), tn)
+    else:
+        tm, tn, wg = tile
+    if tm < vw or tm % vw or tm > 64 or not 1 <= tn <= 64 or not 1 <= wg <= 1024:
+        raise ValueError(f"conv2d: tile {(tm, tn, wg)}: tile_m must be a multiple of {vw} "
+                         f"up to 64, tile_n 1..64, wg_x 1..1024")
+    g = Geometry(N, Cin, H, W, Cout, KH, KW, sh, sw, ph, pw,
+                 (H + 2 * ph - KH) // sh + 1, (W + 2 * pw - KW) // sw + 1, tm, tn, wg, vw)
+    for o in OPS:
+        if sum(g.parts(o)) > MAX_INDEX:
+            raise ValueError(f"conv2d: shapes too large for 32-bit indexing ({o} workspace)")
+    if N * max(Cin * H * W, Cout * g.OH * g.OW) > MAX_INDEX or Cout * Cin * KH * KW > MAX_INDEX:
+        raise ValueError("conv2d: shapes too large for 32-bit indexing")
+    return g
+
+
+def workspace_elements(op, x_shape, w_shape, stride=1, padding=0, dtype=np.float32, tile=None):
+    """Elements (of the op's dtype) the workspace of `op` needs:
+    op is "forward", "backward_input" or "backward_weight"."""
+    return sum(geometry(x_shape, w_shape, stride, padding, dtype, tile, op).parts(op))
+
+
+def _check(arr, name, shape, dtype):
+    if arr.dtype != dtype:
+        raise TypeError(f"conv2d: '{name}' is {arr.dtype}, expected {dtype}")
+    if tuple(arr.shape) != tuple(shape):
+        raise ValueError(f"conv2d: '{name}' has shape {tuple(arr.shape)}, expected {tuple(shape)}")
+
+
+def _dtype(x):
+    if x.dtype not in (np.float32, np.float64):
+        raise TypeError(f"conv2d: 'x' must be float32 or float64, is {x.dtype}")
+    return x.dtype
+
+
+def _workspace(queue, g, op, dtype, workspace):
+    need = sum(g.parts(op))
+    if workspace is None:
+        return cla.empty(queue, (max(need, 1),), dtype)
+    if workspace.dtype != dtype:
+        raise TypeError(f"conv2d: 'workspace' is {workspace.dtype}, expected {dtype}")
+    if workspace.size < need:
+        raise ValueError(f"conv2d: 'workspace' has {workspace.size} elements, {op} needs {need}")
+    return workspace
+
+
+def _parts(ws, g, op):
+    """(buffer, element offset) of each workspace part."""
+    buf, off = buffer_and_offset(ws, "workspace")
+    out, start = [], int(off)
+    for n in g.parts(op):
+        out.append((buf, np.uint64(start)))
+        start += n
+    return out
+
+
+def _u(*vals):
+    return [np.uint32(v) for v in vals]
+
+
+def _pack_nhwc(queue, opts, src, C, H, W, Hp, Wp, Cp, pt, pl, N, dst):
+    """NCHW src -> zero-padded NHWC dst [N][Hp][Wp][Cp]. Through register
+    tiles when there are at least a vector's worth of channels, then the zero
+    border / padding channels filled by a second kernel if there are any."""
+    vw = 8 if np.dtype(opts.dtype) == np.float64 else 16
+    if C < vw:
+        pixels = N * Hp * Wp
+        k = _get_kernel(queue.context, "conv2d_pack_nhwc", opts)
+        k(queue, (round_up(pixels, PACK_WG),), (PACK_WG,), *_u(pixels, C, H, W, Hp, Wp, Cp, pt, pl),
+          *src, *dst)
+        return
+    k = _get_kernel(queue.context, "conv2d_pack_nhwc_tiles", opts)
+    k(queue, (-(-C // vw), round_up(-(-(H * W) // vw), TILE_WG), N), (1, TILE_WG, 1),
+      *_u(C, H, W, Hp, Wp, Cp, pt, pl), *src, *dst)
+    if (Hp, Wp, Cp, pt, pl) != (H, W, C, 0, 0):
+        pixels = N * Hp * Wp
+        k = _get_kernel(queue.context, "conv2d_pack_nhwc_fill", opts)
+        k(queue, (round_up(pixels, PACK_WG),), (PACK_WG,), *_u(pixels, C, H, W, Hp, Wp, Cp, pt, pl),
+          *dst)
+
+
+def _pack_weight(queue, opts, name, w, g, lanes_padded, others, dst):
+    """A weight panel: work-items of CONV_VW lanes x one other channel, the
+    work-group along dim 1 (PoCL then does not try to vectorise the kernel's
+    vector code across work-items)."""
+    k = _get_kernel(queue.context, name, opts)
+    k(queue, (lanes_padded // g.vw, round_up(others, PACK_WG)), (1, PACK_WG),
+      *_u(g.Cout, g.Cin, g.KH, g.KW, lanes_padded), *buffer_and_offset(w, "weight"), *dst)
+
+
+def conv2d_forward(x, weight, bias=None, stride=1, padding=0, out=None, workspace=None, tile=None):
+    """y = conv2d(x, weight, bias) as torch.nn.functional.conv2d (bias optional)."""
+    dtype = _dtype(x)
+    g = geometry(x.shape, weight.shape, stride, padding, dtype, tile, "forward")
+    _check(weight, "weight", (g.Cout, g.Cin, g.KH, g.KW), dtype)
+    if bias is not None:
+        _check(bias, "bias", (g.Cout,), dtype)
+    if out is None:
+        out = cla.empty(x.queue, (g.N, g.Cout, g.OH, g.OW), dtype)
+    _check(out, "y", (g.N, g.Cout, g.OH, g.OW), dtype)
+    q, opts = x.queue, g.options(dtype)
+    ws = _workspace(q, g, "forward", dtype, workspace)
+    xp, wp = _parts(ws, g, "forward")
+    _pack_nhwc(q, opts, buffer_and_offset(x, "x"), g.Cin, g.H, g.W, g.Hp, g.Wp, g.Cin, g.ph, g.pw,
+               g.N, xp)
+    _pack_weight(q, opts, "conv2d_pack_weight_forward", weight, g, g.cout_blocks * g.tile_m, g.Cin,
+                 wp)
+    k = _get_kernel(q.context, "conv2d_forward", opts)
+    P = g.N * g.OH * g.OW
+    gx = round_up(-(-P // g.tile_n), g.wg_x)
+    b = buffer_and_offset(bias, "bias") if bias is not None else (None, np.uint64(0))
+    k(q, (gx, g.cout_blocks), (g.wg_x, 1),
+      *_u(g.N, g.Cin, g.Hp, g.Wp, g.Cout, g.OH, g.OW, g.KH, g.KW, g.sh, g.sw, bias is not None),
+      *xp, *wp, *b, *buffer_and_offset(out, "y"))
+    return out
+
+
+def conv2d_backward_input(dy, weight, x_shape, stride=1, padding=0, out=None, workspace=None,
+                          tile=None):
+    """dx = ∂L/∂x given dy = ∂L/∂y, as torch.nn.grad.conv2d_input."""
+    dtype = _dtype(dy)
+    g = geometry(x_shape, weight.shape, stride, padding, dtype, tile, "backward_input")
+    _check(weight, "weight", (g.Cout, g.Cin, g.KH, g.KW), dtype)
+    _check(dy, "dy", (g.N, g.Cout, g.OH, g.OW), dtype)
+    if out is None:
+        out = cla.empty(dy.queue, (g.N, g.Cin, g.H, g.W), dtype)
+    _check(out, "dx", (g.N, g.Cin, g.H, g.W), dtype)
+    q, opts = dy.queue, g.options(dtype)
+    ws = _workspace(q, g, "backward_input", dtype, workspace)
+    dyp, wd = _parts(ws, g, "backward_input")
+    if g.dx_rows:
+        rows = g.N * g.Cout * g.OHp
+        kp = _get_kernel(q.context, "conv2d_pack_nchw", opts)
+        kp(q, (round_up(rows, PACK_WG),), (PACK_WG,), *_u(rows, g.OH, g.OW, g.OHp, g.OWq, g.PT, g.PL),
+           *buffer_and_offset(dy, "dy"), *dyp)
+        hc = -(-g.H // g.sh)
+        nrb = -(-hc // (g.tile_m // g.vw))
+        total = g.sh * g.sw * g.N * nrb * g.col_blocks
+        k = _get_kernel(q.context, "conv2d_backward_input_rows", opts)
+        k(q, (round_up(total, g.wg_x), -(-g.Cin // g.tile_n)), (g.wg_x, 1),
+          *_u(g.N, g.Cin, g.H, g.W, g.Cout, g.OHp, g.OWq, g.KH, g.KW, g.sh, g.sw, g.ph, g.pw,
+              g.PT, g.PL, hc, nrb, g.col_blocks),
+          *dyp, *buffer_and_offset(weight, "weight"), *buffer_and_offset(out, "dx"))
+        return out
+    _pack_nhwc(q, opts, buffer_and_offset(dy, "dy"), g.Cout, g.OH, g.OW, g.OHp, g.OWp, g.Cout,
+               g.PT, g.PL, g.N, dyp)
+    _pack_weight(q, opts, "conv2d_pack_weight_backward_input", weight, g, g.cin_padded, g.Cout,
+                 wd)
+    nbw = -(-(-(-g.W // g.sw)) // g.tile_n)
+    hc = -(-g.H // g.sh)
+    total = g.sh * g.sw * g.N * hc * nbw
+    k = _get_kernel(q.context, "conv2d_backward_input", opts)
+    k(q, (round_up(total, g.wg_x), g.cin_blocks), (g.wg_x, 1),
+      *_u(g.N, g.Cin, g.H, g.W, g.Cout, g.OHp, g.OWp, g.KH, g.KW, g.sh, g.sw, g.ph, g.pw,
+          g.PT, g.PL, hc, nbw),
+      *dyp, *wd, *buffer_and_offset(out, "dx"))
+    return out
+
+
+def conv2d_backward_weight(x, dy, w_shape, stride=1, padding=0, out=None, bias_out=None,
+                           workspace=None, tile=None):
+    """dw = ∂L/∂weight (and db = ∂L/∂bias into bias_out when given), as
+    torch.nn.grad.conv2d_weight. Returns dw."""
+    dtype = _dtype(x)
+    g = geometry(x.shape, w_shape, stride, padding, dtype, tile, "backward_weight")
+    _check(dy, "dy", (g.N, g.Cout, g.OH, g.OW), dtype)
+    if out is None:
+        out = cla.empty(x.queue, (g.Cout, g.Cin, g.KH, g.KW), dtype)
+    _check(out, "dw", (g.Cout, g.Cin, g.KH, g.KW), dtype)
+    if bias_out is not None:
+        _check(bias_out, "db", (g.Cout,), dtype)
+    q, opts = x.queue, g.options(dtype)
+    ws = _workspace(q, g, "backward_weight", dtype, workspace)
+    xp, dyt = _parts(ws, g, "backward_weight")
+    taps = g.KH * g.KW
+    if g.dw_cin:
+        chunks = g.cin_blocks * g.N * g.sh * g.sw * g.Hq * g.Wq
+        kp = _get_kernel(q.context, "conv2d_pack_blocked", opts)
+        kp(q, (round_up(chunks, PACK_WG),), (PACK_WG,),
+           *_u(chunks, g.N, g.Cin, g.H, g.W, g.sh, g.sw, g.Hq, g.Wq, g.ph, g.pw),
+           *buffer_and_offset(x, "x"), *xp)
+        _pack_nhwc(q, opts, buffer_and_offset(dy, "dy"), g.Cout, g.OH, g.OW, g.OH, g.OW, g.Cout,
+                   0, 0, g.N, dyt)
+        items = taps * -(-g.Cout // g.tile_n)  # (tap, block of tile_n output channels)
+        k = _get_kernel(q.context, "conv2d_backward_weight_cin", opts)
+        k(q, (round_up(items, g.wg_x), g.cin_blocks), (g.wg_x, 1),
+          *_u(g.N, g.Cin, g.Hq, g.Wq, g.Cout, g.OH, g.OW, g.KH, g.KW, g.sh, g.sw),
+          *xp, *dyt, *buffer_and_offset(out, "dw"))
+    else:
+        _pack_nhwc(q, opts, buffer_and_offset(x, "x"), g.Cin, g.H, g.W, g.Hp, g.Wp, g.Cin, g.ph,
+                   g.pw, g.N, xp)
+        coutp = g.cout_blocks * g.tile_m
+        _pack_nhwc(q, opts, buffer_and_offset(dy, "dy"), g.Cout, g.OH, g.OW, g.OH, g.OW, coutp,
+                   0, 0, g.N, dyt)
+        items = -(-(taps * g.Cin) // g.tile_n)  # blocks of tile_n consecutive k
+        k = _get_kernel(q.context, "conv2d_backward_weight", opts)
+        k(q, (round_up(items, g.wg_x), g.cout_blocks), (g.wg_x, 1),
+          *_u(g.N, g.Cin, g.Hp, g.Wp, g.Cout, coutp, g.OH, g.OW, g.KH, g.KW, g.sh, g.sw),
+          *xp, *dyt, *buffer_and_offset(out, "dw"))
+    if bias_out is not None:
+        kb = _get_kernel(q.context, "conv2d_backward_bias", opts)
+        kb(q, (round_up(g.Cout, PACK_WG),), (PACK_WG,), *_u(g.N, g.Cout, g.OH * g.OW),
+           *buffer_and_offset(dy, "dy"), *buffer_and_offset(bias_out, "db"))
+    return out

@@ -1,0 +1,240 @@
+"""kernels/conv.cl against torch (float64): conv2d forward, input and weight
+gradients (and the bias gradient), at odd shapes, every GRAF discriminator
+layer at full channel count, several tilings, and hard cases.
+
+Tolerances. Every output element is one sum of n products, accumulated by
+n fused multiply-adds in one work-item (plus the bias add). The classic
+bound for a recursive sum, |computed − exact| ≤ γ_n·Σ|terms|, γ_n = n·u/(1 − n·u)
+with u the unit roundoff (2^-24 float32, 2^-53 float64), holds for any order
+of the n additions; Σ|terms| is computed here in float64 from the
+dtype-rounded inputs (e.g. conv2d(|x|, |w|) + |b| for the forward) and its
+largest element gives the atol (rtol 0). The inputs the kernels see are
+exactly those rounded values (the oracle rounds them), so this is the whole
+error. In float64 the bound is ~1e-13 relative to Σ|terms|.
+"""
+import numpy as np
+import pyopencl.array as cla
+import pytest
+import torch
+import torch.nn.functional as F
+
+import pygraf_cl.conv as conv
+
+DTYPES = (np.float32, np.float64)
+ids_dtype = lambda d: np.dtype(d).name  # noqa: E731
+
+
+def _pair(v):
+    return tuple(v) if isinstance(v, (tuple, list)) else (v, v)
+
+
+def _gamma(n, dtype):
+    u = float(np.finfo(dtype).eps) / 2
+    return n * u / (1 - n * u)
+
+
+def _t(a, dtype):
+    """A float64 torch tensor of the dtype-rounded values (what the kernel sees)."""
+    return torch.from_numpy(np.asarray(a, dtype=dtype).astype(np.float64))
+
+
+def _atol(n, dtype, abs_terms):
+    return (0.0, _gamma(n, dtype) * float(torch.as_tensor(abs_terms).max()) + float(np.finfo(dtype).tiny))
+
+
+def _grad_input(x_shape, w, dy, s, p):
+    return torch.nn.grad.conv2d_input(x_shape, w, dy, stride=s, padding=p)
+
+
+def _grad_weight(x, w_shape, dy, s, p):
+    return torch.nn.grad.conv2d_weight(x, w_shape, dy, stride=s, padding=p)
+
+
+def check_all(oracle, N, Cin, H, W, Cout, KH, KW, s, p, dtype, bias=True, tile=None, scale=1.0,
+              w_scale=1.0):
+    """Forward (with and without bias), backward input, backward weight + bias,
+    each against torch through the oracle."""
+    s, p = _pair(s), _pair(p)
+    x = oracle.randn(N, Cin, H, W, scale=scale)
+    w = oracle.randn(Cout, Cin, KH, KW, scale=w_scale)
+    b = oracle.randn(Cout)
+    tx, tw, tb = _t(x, dtype), _t(w, dtype), _t(b, dtype)
+    OH, OW = (H + 2 * p[0] - KH) // s[0] + 1, (W + 2 * p[1] - KW) // s[1] + 1
+    dy = oracle.randn(N, Cout, OH, OW)
+    tdy = _t(dy, dtype)
+    K = Cin * KH * KW
+
+    # forward
+    terms = F.conv2d(tx.abs(), tw.abs(), tb.abs() if bias else None, stride=s, padding=p)
+    inputs = {"x": x, "w": w, "b": b} if bias else {"x": x, "w": w}
+
+    def run_fwd(x, w, y, b=None):
+        conv.conv2d_forward(x, w, b, s, p, out=y, tile=tile)
+
+    oracle.check(run_fwd, lambda x, w, b=None: {"y": F.conv2d(x, w, b, stride=s, padding=p)},
+                 inputs, {"y": (N, Cout, OH, OW)}, dtype=dtype,
+                 tol=_atol(K + 1, dtype, terms))
+
+    # backward input: at most Cout*KH*KW terms per element
+    terms = _grad_input((N, Cin, H, W), tw.abs(), tdy.abs(), s, p)
+    oracle.check(lambda dy, w, dx: conv.conv2d_backward_input(dy, w, (N, Cin, H, W), s, p, out=dx,
+                                                             tile=tile),
+                 lambda dy, w: {"dx": _grad_input((N, Cin, H, W), w, dy, s, p)},
+                 {"dy": dy, "w": w}, {"dx": (N, Cin, H, W)}, dtype=dtype, kind="gradient",
+                 tol=_atol(Cout * KH * KW, dtype, terms))
+
+    # backward weight (+ bias): N*OH*OW terms per element
+    terms_w = _grad_weight(tx.abs(), (Cout, Cin, KH, KW), tdy.abs(), s, p)
+    terms_b = tdy.abs().sum(dim=(0, 2, 3))
+    n = N * OH * OW
+    oracle.check(lambda x, dy, dw, db: conv.conv2d_backward_weight(x, dy, (Cout, Cin, KH, KW), s, p,
+                                                                  out=dw, bias_out=db, tile=tile),
+                 lambda x, dy: {"dw": _grad_weight(x, (Cout, Cin, KH, KW), dy, s, p),
+                                "db": dy.sum(dim=(0, 2, 3))},
+                 {"x": x, "dy": dy}, {"dw": (Cout, Cin, KH, KW), "db": (Cout,)}, dtype=dtype,
+                 kind="gradient", tol={"dw": _atol(n, dtype, terms_w), "db": _atol(n, dtype, terms_b)})
+
+
+# (N, Cin, H, W, Cout, KH, KW, stride, padding): odd sizes, H != W, stride
+# 1/2/3, padding 0/1/2, 1x1 inputs, kernels larger than the input, channel
+# counts that straddle the 32-lane tile (33, 40) and pixel counts that do
+# not fill the 12-pixel tile.
+ODD = [
+    (1, 1, 1, 1, 1, 1, 1, 1, 0),
+    (3, 3, 7, 5, 7, 3, 3, 1, 1),
+    (1, 5, 33, 33, 7, 4, 4, 2, 1),
+    (3, 3, 9, 13, 1, 3, 2, 3, 2),
+    (1, 1, 2, 3, 5, 4, 4, 1, 2),
+    (3, 5, 12, 11, 7, 2, 2, 2, 0),
+    (1, 3, 33, 20, 7, 4, 4, 3, 1),
+    (3, 1, 1, 1, 7, 3, 3, 2, 1),
+    (2, 40, 6, 5, 33, 3, 3, 1, 1),
+    (2, 3, 10, 9, 5, 3, 4, (2, 1), (1, 2)),
+    (1, 7, 17, 1, 3, 5, 1, (3, 1), (2, 0)),
+]
+
+
+@pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
+@pytest.mark.parametrize("shape", ODD, ids=lambda s: "x".join(map(str, s[:7])) + f"-s{s[7]}-p{s[8]}")
+def test_conv_odd_shapes(oracle, shape, dtype):
+    check_all(oracle, *shape, dtype=dtype)
+
+
+def test_conv_without_bias(oracle):
+    check_all(oracle, 2, 3, 8, 7, 5, 4, 4, 2, 1, np.float32, bias=False)
+
+
+# The 32x32 discriminator (graf/models/discriminator.py) at full channel
+# counts, and the first layer of the 64x64 one; batch 2.
+GRAF = [
+    (2, 3, 32, 32, 128, 4, 4, 2, 1),
+    (2, 128, 16, 16, 256, 4, 4, 2, 1),
+    (2, 256, 8, 8, 512, 4, 4, 2, 1),
+    (2, 512, 4, 4, 1, 4, 4, 1, 0),
+    (2, 3, 64, 64, 64, 4, 4, 2, 1),
+]
+
+
+@pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
+@pytest.mark.parametrize("shape", GRAF, ids=lambda s: f"{s[1]}to{s[4]}-{s[2]}px")
+def test_conv_graf_layers(oracle, shape, dtype):
+    # DCGAN-like init scale, so activations stay O(1) as in training.
+    check_all(oracle, *shape, dtype=dtype, w_scale=0.05)
+
+
+# Tilings are compile-time options; every legal one must give the same answers.
+TILES = [((16, 1, 1), np.float32), ((48, 5, 3), np.float32), ((64, 13, 2), np.float32),
+         ((8, 3, 1), np.float64), ((24, 7, 2), np.float64)]
+
+
+@pytest.mark.parametrize("tile,dtype", TILES, ids=lambda v: str(v))
+def test_conv_tilings(oracle, tile, dtype):
+    check_all(oracle, 3, 37, 9, 8, 50, 4, 4, 2, 1, dtype, tile=tile)
+    check_all(oracle, 2, 5, 6, 7, 3, 3, 3, 1, 2, dtype, tile=tile)
+
+
+def test_conv_zero_weights_and_inputs(oracle):
+    """Hard cases: zero weights give exactly the bias and zero gradients;
+    an all-zero input gives a zero weight gradient."""
+    N, Cin, H, W, Cout = 2, 4, 9, 9, 6
+    x = oracle.randn(N, Cin, H, W)
+    b = oracle.randn(Cout)
+    oracle.check(lambda x, w, b, y: conv.conv2d_forward(x, w, b, 2, 1, out=y),
+                 lambda x, w, b: {"y": F.conv2d(x, w, b, stride=2, padding=1)},
+                 {"x": x, "w": np.zeros((Cout, Cin, 4, 4)), "b": b}, {"y": (N, Cout, 4, 4)},
+                 tol=(0.0, 0.0))
+    oracle.check(lambda dy, w, dx: conv.conv2d_backward_input(dy, w, (N, Cin, H, W), 2, 1, out=dx),
+                 lambda dy, w: {"dx": torch.zeros(N, Cin, H, W, dtype=torch.float64)},
+                 {"dy": oracle.randn(N, Cout, 4, 4), "w": np.zeros((Cout, Cin, 4, 4))},
+                 {"dx": (N, Cin, H, W)}, tol=(0.0, 0.0))
+    oracle.check(lambda x, dy, dw: conv.conv2d_backward_weight(x, dy, (Cout, Cin, 4, 4), 2, 1, out=dw),
+                 lambda x, dy: {"dw": torch.zeros(Cout, Cin, 4, 4, dtype=torch.float64)},
+                 {"x": np.zeros((N, Cin, H, W)), "dy": oracle.randn(N, Cout, 4, 4)},
+                 {"dw": (Cout, Cin, 4, 4)}, tol=(0.0, 0.0))
+
+
+def test_conv_extreme_magnitudes_stay_finite(oracle):
+    """Hard case: |x| ~ 1e18 and |w| ~ 1e18 in float32 (products ~1e36, sums of
+    48 of them just below the float32 maximum): finite and within the bound."""
+    check_all(oracle, 2, 3, 8, 8, 4, 4, 4, 2, 1, np.float32, bias=False, scale=1e18, w_scale=1e18 / 8)
+
+
+def test_conv_workspace_at_an_offset(queue, oracle):
+    """A caller's workspace may be a view at a non-zero offset, reused by all three ops."""
+    x_shape, w_shape = (2, 5, 11, 10), (7, 5, 4, 4)
+    need = max(conv.workspace_elements(op, x_shape, w_shape, 2, 1)
+               for op in ("forward", "backward_input", "backward_weight"))
+    whole = cla.empty(queue, (need + 13,), np.float32)
+    ws = whole[13:]
+    x, w = oracle.randn(*x_shape), oracle.randn(*w_shape)
+    tx, tw = _t(x, np.float32), _t(w, np.float32)
+    terms = F.conv2d(tx.abs(), tw.abs(), stride=2, padding=1)
+    oracle.check(lambda x, w, y: conv.conv2d_forward(x, w, None, 2, 1, out=y, workspace=ws),
+                 lambda x, w: {"y": F.conv2d(x, w, stride=2, padding=1)},
+                 {"x": x, "w": w}, {"y": (2, 7, 5, 5)}, tol=_atol(80, np.float32, terms))
+    dy = oracle.randn(2, 7, 5, 5)
+    terms = _grad_weight(tx.abs(), w_shape, _t(dy, np.float32).abs(), 2, 1)
+    oracle.check(lambda x, dy, dw: conv.conv2d_backward_weight(x, dy, w_shape, 2, 1, out=dw,
+                                                              workspace=ws),
+                 lambda x, dy: {"dw": _grad_weight(x, w_shape, dy, 2, 1)},
+                 {"x": x, "dy": dy}, {"dw": w_shape}, kind="gradient",
+                 tol=_atol(50, np.float32, terms))
+
+
+def test_conv_workspace_sizes_match_the_c_library(queue):
+    """The Python and C wrappers size and split the workspace identically
+    (both derive it from the same geometry); spot-check the formula."""
+    # forward, k4 s2 p1 at 16x16, 128 -> 256 channels, float32 tiles of 32:
+    # packed input 16*18*18*128 plus a panel of 256*16*128.
+    assert conv.workspace_elements("forward", (16, 128, 16, 16), (256, 128, 4, 4), 2, 1) == \
+        16 * 18 * 18 * 128 + 256 * 16 * 128
+    # backward input: dy padded by PT = (4-1-1)//2 = 1 before, 8 rows after the
+    # top pad plus one ((16-1+1)//2+1 = 9): [16][10][10][256]; panel [128/32*32][4][4][256].
+    assert conv.workspace_elements("backward_input", (16, 128, 16, 16), (256, 128, 4, 4), 2, 1) == \
+        16 * 10 * 10 * 256 + 128 * 16 * 256
+    # backward weight: packed input plus dy as [16*8*8][256].
+    assert conv.workspace_elements("backward_weight", (16, 128, 16, 16), (256, 128, 4, 4), 2, 1) == \
+        16 * 18 * 18 * 128 + 16 * 64 * 256
+
+
+def test_conv_wrapper_rejects_bad_arguments(queue):
+    x = cla.zeros(queue, (2, 3, 8, 8), np.float32)
+    w = cla.zeros(queue, (4, 3, 3, 3), np.float32)
+    with pytest.raises(ValueError, match="'weight' has 5 input channels"):
+        conv.conv2d_forward(x, cla.zeros(queue, (4, 5, 3, 3), np.float32))
+    with pytest.raises(ValueError, match="'stride' must be >= 1"):
+        conv.conv2d_forward(x, w, stride=0)
+    with pytest.raises(ValueError, match="larger than the padded input"):
+        conv.conv2d_forward(x, cla.zeros(queue, (4, 3, 11, 11), np.float32))
+    with pytest.raises(TypeError, match="'weight' is float64"):
+        conv.conv2d_forward(x, cla.zeros(queue, (4, 3, 3, 3), np.float64))
+    with pytest.raises(ValueError, match="'y' has shape"):
+        conv.conv2d_forward(x, w, out=cla.zeros(queue, (2, 4, 5, 5), np.float32))
+    with pytest.raises(ValueError, match="'workspace' has 10 elements"):
+        conv.conv2d_forward(x, w, workspace=cla.zeros(queue, (10,), np.float32))
+    with pytest.raises(ValueError, match="'dy' has shape"):
+        conv.conv2d_backward_input(cla.zeros(queue, (2, 4, 5, 5), np.float32), w, x.shape)
+    with pytest.raises(ValueError, match="tile"):
+        conv.conv2d_forward(x, w, tile=(24, 12, 4))
+    with pytest.raises(ValueError, match="'bias' has shape"):
+        conv.conv2d_forward(x, w, bias=cla.zeros(queue, (5,), np.float32))
