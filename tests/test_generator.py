@@ -98,10 +98,12 @@ def test_patch_forward_and_backward_equal_torch(tmp_path, oracle, white):
 
 def _check_grad(name, got, want, mass, seed):
     """The issue's 1e-4 bar relative to the tensor's largest entry, widened
-    where the sum Gᵀ·X cancels: + 64·eps32·mass (graf_torch.GradientMass),
-    64·eps32 ≈ 7.6e-6 bounding G's relative error after ≤ 8 float32 layers
-    (√width·eps each) and the compositing backward."""
-    bound = 1e-4 * max(np.abs(want).max(), 1e-30) + 64 * np.finfo(np.float32).eps * mass
+    where the sum Gᵀ·X cancels: + 256·eps32·mass (graf_torch.GradientMass).
+    256·eps32 ≈ 3e-5 bounds G's relative error: ≤ 8 float32 layers (√width·eps
+    each) after the compositing backward, whose dσ_k is itself a difference
+    (the sample's colour minus what lies behind it, summed over N samples),
+    so |G| can be far below the terms it is made of."""
+    bound = 1e-4 * max(np.abs(want).max(), 1e-30) + 256 * np.finfo(np.float32).eps * mass
     err = np.abs(got - want)
     worst = np.unravel_index(np.argmax(err / bound), err.shape)
     assert np.all(err <= bound), (f"{name}: error {err[worst]:.3e} > bound {bound[worst]:.3e} at {worst} "

@@ -52,7 +52,10 @@ def _render(tmp, ckpt, z, poses, size, fov, near, far, samples, *extra, check=Tr
     args = [_graf_cl(), "render", "--checkpoint", ckpt, "--z", zp, "--poses", pp, "--size", str(size),
             "--fov", str(fov), "--near", str(near), "--far", str(far), "--samples", str(samples),
             "--out", out, "--depth", str(tmp / "depth.npy"), "--acc", str(tmp / "acc.npy"), *extra]
-    r = subprocess.run(args, capture_output=True, text=True)
+    # meson test sets MALLOC_PERTURB_, which makes every malloc'd byte resident
+    # (PoCL's compiler allocates a lot): peak memory is measured without it.
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_PERTURB_"}
+    r = subprocess.run(args, capture_output=True, text=True, env=env)
     if check:
         assert r.returncode == 0, r.stderr
     return r

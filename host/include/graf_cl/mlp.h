@@ -26,8 +26,10 @@
  * Determinism. Every output element of forward and backward_input is one
  * fused-multiply-add chain over the reduction index in increasing order, so
  * results are bit-identical across tunings and runs. backward_weight sums
- * fixed chunks of GRAF_LINEAR_CHUNK_ROWS rows, then the chunks in order: no
- * atomics, the result depends only on the inputs and M.
+ * fixed chunks of GRAF_LINEAR_CHUNK_ROWS rows, then the chunks in order; db
+ * and d_img_bias sum each image's rows in segments of 1024 (four interleaved
+ * partial sums each), then the segments and the images in order. No atomics:
+ * the result depends only on the inputs, M and rows_per_image.
  *
  * Tuning. The kernels are compiled for a register tile of tile_m × tile_n
  * outputs per work-item and a work-group of wg_x × wg_y work-items (wg_x
