@@ -192,6 +192,9 @@ def test_render_512_bounded_memory(tmp_path, oracle):
     _save(net, ckpt)
     z = oracle.randn(1, 16).astype(np.float32)
     poses = _poses(oracle.rng, 1, 10.0)
+    # A small render first, so that every kernel is in PoCL's cache: the peak
+    # then measures rendering, not the LLVM compiler building the kernels.
+    _render(tmp_path, ckpt, z, poses, 32, 30.0, 7.5, 12.5, 16, "--chunk", "2048")
     r = _render(tmp_path, ckpt, z, poses, 512, 30.0, 7.5, 12.5, 16, "--chunk", "2048")
     peak_mib = float(r.stdout.rsplit("peak memory ", 1)[1].split(" MiB")[0])
     unchunked_mib = 512 * 512 * 16 * 64 * 4 * 3 / 2 ** 20  # three activation buffers for all points

@@ -171,6 +171,23 @@ static int write_pngs(const char *dir, const float *rgb, size_t B, size_t S)
     return 0;
 }
 
+/* Peak resident memory of this process in MiB. VmHWM belongs to the address
+ * space exec created; getrusage's ru_maxrss survives exec and so can report
+ * the parent's peak instead (e.g. a test runner's). */
+static double peak_mib(void)
+{
+    FILE *f = fopen("/proc/self/status", "r");
+    char line[256];
+    long kib = -1;
+    while (f && fgets(line, sizeof line, f))
+        if (sscanf(line, "VmHWM: %ld kB", &kib) == 1) break;
+    if (f) fclose(f);
+    if (kib >= 0) return (double)kib / 1024.0;
+    struct rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    return (double)ru.ru_maxrss / 1024.0;
+}
+
 int cmd_render(int argc, char **argv)
 {
     if (argc > 1 && (!strcmp(argv[1], "--help") || !strcmp(argv[1], "-h"))) {
@@ -260,13 +277,11 @@ int cmd_render(int argc, char **argv)
     if (depth && graf_npy_save(a.depth, GRAF_FILE_F32, 3, shape, depth, err, sizeof err)) { rc = fail("--depth: %s", err); goto done; }
     if (acc && graf_npy_save(a.acc, GRAF_FILE_F32, 3, shape, acc, err, sizeof err)) { rc = fail("--acc: %s", err); goto done; }
     if (a.png && (rc = write_pngs(a.png, rgb, B, S))) goto done;
-    struct rusage ru;
-    getrusage(RUSAGE_SELF, &ru);
     printf("rendered %zu image(s) of %zux%zu with %u+%u samples per ray in %.2f s (%s, chunk %zu rays); "
            "peak memory %.1f MiB\n",
            B, S, S, cfg.n_samples, cfg.n_importance,
            (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec), prefix, cfg.chunk_rays,
-           (double)ru.ru_maxrss / 1024.0);
+           peak_mib());
     rc = 0;
 done:
     free(rgb);
