@@ -154,6 +154,18 @@ static void test_safetensors_malformed(void)
     unlink(path);
 }
 
+/* A version-1.0 .npy header around dict (plus 8 data bytes), lengths exact. */
+static void write_npy_header(const char *path, const char *dict)
+{
+    unsigned char buf[256] = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0};
+    size_t n = strlen(dict) + 1; /* the dict and its '\n' */
+    buf[8] = (unsigned char)n;
+    buf[9] = 0;
+    memcpy(buf + 10, dict, n - 1);
+    buf[10 + n - 1] = '\n';
+    write_bytes(path, buf, 10 + n + 8);
+}
+
 static void test_npy(void)
 {
     char path[512], err[512];
@@ -189,12 +201,10 @@ static void test_npy(void)
     }
     CHECK(accepted == 0);
     free(bytes);
-    const char *fortran = "\x93NUMPY\x01\x00\x46\x00{'descr': '<f4', 'fortran_order': True, 'shape': (1,), }            \n";
-    write_bytes(cut, fortran, 10 + 0x46);
+    write_npy_header(cut, "{'descr': '<f4', 'fortran_order': True, 'shape': (1,), }");
     CHECK_STATUS(graf_npy_load(cut, &npy, err, sizeof err), GRAF_ERROR_PARSE);
     CHECK(strstr(err, "Fortran") != NULL);
-    const char *cplx = "\x93NUMPY\x01\x00\x46\x00{'descr': '<c8', 'fortran_order': False, 'shape': (), }            \n";
-    write_bytes(cut, cplx, 10 + 0x46);
+    write_npy_header(cut, "{'descr': '<c8', 'fortran_order': False, 'shape': (), }");
     CHECK_STATUS(graf_npy_load(cut, &npy, err, sizeof err), GRAF_ERROR_PARSE);
     CHECK(strstr(err, "unsupported dtype") != NULL);
     CHECK_STATUS(graf_npy_save(path, GRAF_FILE_I64, 1, one, data, err, sizeof err), GRAF_ERROR_INVALID_ARGUMENT);
