@@ -31,7 +31,8 @@ if get_option('python_tests')
   pytest_env.set('PYTHONPATH', meson.project_source_root())
   pytest_prog = find_program('python3')
   test('pytest', pytest_prog,
-    args: ['-m', 'pytest', '-q', '-rs', meson.current_source_dir()],
+    args: ['-m', 'pytest', '-q', '-rs', '--junitxml=' + meson.project_build_root() / 'pytest-junit.xml',
+           meson.current_source_dir()],
     suite: 'python', env: pytest_env, timeout: 1800,
     workdir: meson.project_source_root(), verbose: true)
 endif
