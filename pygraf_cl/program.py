@@ -58,8 +58,32 @@ def _default_dir():
     return packaged if os.path.isdir(packaged) else os.path.join(os.path.dirname(_HERE), "kernels")
 
 
+def _signature(names):
+    """(path, mtime, size) of the files a source was assembled from."""
+    sig = []
+    for name in names:
+        for folder in dict.fromkeys([kernel_dir(), _default_dir()]):
+            try:
+                st = os.stat(os.path.join(folder, name))
+            except OSError:
+                continue
+            sig.append((folder, name, st.st_mtime_ns, st.st_size))
+            break
+    return tuple(sig)
+
+
+# (kernel folder, file) → (files read, their signature, text): wrappers ask
+# for their source on every call, and reading + scanning it costs ~1 ms.
+_source_cache = {}
+
+
 def load_source(file_name):
-    """The text the compiler sees for kernels/<file_name>."""
+    """The text the compiler sees for kernels/<file_name> (re-read when any
+    of its files changes)."""
+    key = (kernel_dir(), file_name)
+    hit = _source_cache.get(key)
+    if hit is not None and _signature(hit[0]) == hit[1]:
+        return hit[2]
     out, seen = [], set()
     for line in _read(file_name).splitlines(keepends=True):
         m = _INCLUDE.match(line)
@@ -70,7 +94,10 @@ def load_source(file_name):
         if header not in seen and len(seen) < 16:
             seen.add(header)
             out.append(_read(header) + "\n")
-    return "".join(out)
+    text = "".join(out)
+    names = [file_name] + sorted(seen)
+    _source_cache[key] = (names, _signature(names), text)
+    return text
 
 
 _cache = {}

@@ -94,10 +94,13 @@ def raw2outputs(raw, z_vals, rays_d, white_bkgd):
 
 
 def sample_pdf(bins, weights, n):
-    """NeRF's sample_pdf with det=True (graf.md §3)."""
+    """NeRF's sample_pdf with det=True (graf.md §3), the cdf ending at 1."""
     weights = weights + 1e-5
     pdf = weights / weights.sum(-1, keepdim=True)
     cdf = torch.cat([torch.zeros_like(pdf[..., :1]), torch.cumsum(pdf, -1)], -1)
+    # libgraf_cl's cdf ends at exactly 1 (sampling.h); torch's cumsum may end
+    # 1 ulp off, which moves the u = 1 sample by a whole bin in det mode.
+    cdf[..., -1] = 1.0
     u = torch.linspace(0.0, 1.0, n, dtype=bins.dtype).expand(cdf.shape[0], n).contiguous()
     inds = torch.searchsorted(cdf, u, right=True)
     below = torch.clamp(inds - 1, min=0)
@@ -128,9 +131,10 @@ def render_rays(net, z, rays_o, rays_d, near, far, n_samples, dim_appearance, mu
                 white_bkgd=True, use_viewdirs=True, n_importance=0, weight_jitter=None):
     """Volume-renders rays [R, 3] of one latent code, deterministically;
     with n_importance > 0, NeRF's hierarchical pass on the same network.
-    weight_jitter: a generator; the coarse weights are then scaled by
-    (1 + 4e-6·N(0,1)) before the pdf, to measure how float32 rounding of
-    the weights moves the output (the fine depths invert a cdf).
+    weight_jitter: a generator; the coarse weights are then perturbed at
+    float32-error level (4e-6 relative, plus 1e-6 of the ray's largest
+    weight absolute) before the pdf, to measure how float32 error in the
+    weights moves the output (the fine depths invert a cdf).
     Returns rgb [R, 3], depth [R], acc [R] and the last sample's σ_raw [R]."""
     t = torch.linspace(0.0, 1.0, n_samples, dtype=rays_o.dtype)
     z_vals = (near * (1.0 - t) + far * t).expand(rays_o.shape[0], n_samples)
@@ -141,7 +145,11 @@ def render_rays(net, z, rays_o, rays_d, near, far, n_samples, dim_appearance, mu
         mids = 0.5 * (z_vals[:, 1:] + z_vals[:, :-1])
         inner = weights[:, 1:-1].detach()
         if weight_jitter is not None:
-            inner = inner * (1 + 4e-6 * torch.randn(inner.shape, generator=weight_jitter, dtype=inner.dtype))
+            # float32 weights carry relative error ~4e-6 and, for tiny ones
+            # (α of a small σ), an absolute error ~1e-6 of the ray's largest weight
+            noise = torch.randn((2,) + tuple(inner.shape), generator=weight_jitter, dtype=inner.dtype)
+            scale = inner.amax(-1, keepdim=True)
+            inner = (inner * (1 + 4e-6 * noise[0]) + 1e-6 * scale * noise[1]).clamp(min=0)
         fine = sample_pdf(mids, inner, n_importance).detach()
         z_vals, _ = torch.sort(torch.cat([z_vals, fine], -1), -1)
         raw = _query(net, z, rays_o, rays_d, z_vals, *args)
