@@ -52,7 +52,6 @@ import numpy as np  # noqa: E402
 import pyopencl as cl  # noqa: E402
 import pyopencl.array as cla  # noqa: E402
 import torch  # noqa: E402
-import torch.nn as nn  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
@@ -68,32 +67,8 @@ EXEC_FWD, EXEC_BWD = 2 * 593_408, 2 * 1_151_104
 IMAGES = 4
 
 
-class GrafNeRF(nn.Module):
-    """GRAF's NeRF module (as tests/test_mlp.py transcribes it)."""
-
-    def __init__(self, D=8, W=256, input_ch=191, input_ch_views=155, skips=(4,)):
-        super().__init__()
-        self.input_ch, self.input_ch_views, self.skips = input_ch, input_ch_views, skips
-        self.pts_linears = nn.ModuleList(
-            [nn.Linear(input_ch, W)]
-            + [nn.Linear(W + input_ch if i in skips else W, W) for i in range(D - 1)])
-        self.views_linears = nn.ModuleList([nn.Linear(input_ch_views + W, W // 2)])
-        self.feature_linear = nn.Linear(W, W)
-        self.alpha_linear = nn.Linear(W, 1)
-        self.rgb_linear = nn.Linear(W // 2, 3)
-
-    def forward(self, x):
-        input_pts, input_views = torch.split(x, [self.input_ch, self.input_ch_views], dim=-1)
-        h = input_pts
-        for i, layer in enumerate(self.pts_linears):
-            h = F.relu(layer(h))
-            if i in self.skips:
-                h = torch.cat([input_pts, h], -1)
-        alpha = self.alpha_linear(h)
-        h = torch.cat([self.feature_linear(h), input_views], -1)
-        for layer in self.views_linears:
-            h = F.relu(layer(h))
-        return torch.cat([self.rgb_linear(h), alpha], -1)
+# GRAF's NeRF module, transcribed once for all tests (tests/graf_torch.py).
+from graf_torch import NeRF as GrafNeRF  # noqa: E402
 
 
 def timed(fn, sync=None):

@@ -18,7 +18,6 @@ import pyopencl as cl
 import pyopencl.array as cla
 import pytest
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
 
 import pygraf_cl.mlp as mlp
@@ -418,34 +417,8 @@ def test_wrappers_reject_bad_arguments(queue):
 
 # ------------------------------------------------ the conditional radiance field
 
-class GrafNeRF(nn.Module):
-    """A transcription of GRAF's NeRF module (graf.md §1.4: run_nerf_helpers_mod.NeRF
-    with use_viewdirs): input per point [PE(x), z_shape | PE(d), z_app], split at
-    input_ch; skip re-concatenates the input before h after each layer in skips."""
-
-    def __init__(self, D, W, input_ch, input_ch_views, skips):
-        super().__init__()
-        self.input_ch, self.input_ch_views, self.skips = input_ch, input_ch_views, skips
-        self.pts_linears = nn.ModuleList(
-            [nn.Linear(input_ch, W)]
-            + [nn.Linear(W + input_ch if i in skips else W, W) for i in range(D - 1)])
-        self.views_linears = nn.ModuleList([nn.Linear(input_ch_views + W, W // 2)])
-        self.feature_linear = nn.Linear(W, W)
-        self.alpha_linear = nn.Linear(W, 1)
-        self.rgb_linear = nn.Linear(W // 2, 3)
-
-    def forward(self, x):
-        input_pts, input_views = torch.split(x, [self.input_ch, self.input_ch_views], dim=-1)
-        h = input_pts
-        for i, layer in enumerate(self.pts_linears):
-            h = F.relu(layer(h))
-            if i in self.skips:
-                h = torch.cat([input_pts, h], -1)
-        alpha = self.alpha_linear(h)
-        h = torch.cat([self.feature_linear(h), input_views], -1)
-        for layer in self.views_linears:
-            h = F.relu(layer(h))
-        return torch.cat([self.rgb_linear(h), alpha], -1)
+# GRAF's NeRF module, transcribed once for all tests (tests/graf_torch.py).
+from graf_torch import NeRF as GrafNeRF  # noqa: E402
 
 
 NET_SMALL = dict(depth=4, width=32, skips=(1,), input_ch=9, z_shape_dim=5, input_ch_views=7,
