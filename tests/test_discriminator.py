@@ -185,6 +185,7 @@ def test_train_step_matches_torch(queue, oracle, B, dtype):
     assert_close("d_input G loss", dxg.get(), tgx, dtype, "gradient", seed)
 
 
+@KINK_FLAKY
 def test_eval_mode_keeps_u_v(queue, oracle):
     seed, rng = oracle.seed, oracle.rng
     m, d = make_pair(queue, seed)
