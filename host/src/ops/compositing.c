@@ -93,12 +93,31 @@ static graf_build_options resolve(const graf_build_options *options, graf_dtype 
     return o;
 }
 
-static graf_status launch(graf_args *a, size_t rays, size_t wg, cl_event *ev)
+/* Both kernels take (R, N, raw, z_vals, rays_d, noise, mask, four optional
+ * per-ray tensors, last): the forward's outputs rgb/depth/acc/disp and weights,
+ * the backward's upstream gradients d_rgb/d_depth/d_acc/d_disp and its output
+ * d_raw. Absent optional tensors are bound to raw as a dummy (the mask says
+ * which are real). */
+static graf_status launch_composite(graf_context *ctx, const graf_build_options *o,
+                                    const char *op, size_t r, size_t n, const graf_tensor *raw,
+                                    const graf_tensor *z_vals, const graf_tensor *rays_d,
+                                    const graf_tensor *noise, cl_uint mask,
+                                    const graf_tensor *const per_ray[4], const graf_tensor *last,
+                                    cl_event *ev)
 {
-    if (a->st) return a->st;
-    size_t global = graf_round_up(rays, wg);
-    if (rays && !global) return graf_fail(a->ctx, GRAF_ERROR_SIZE_OVERFLOW, "%s: global size", a->name);
-    return graf_enqueue(a->ctx, a->k, a->name, 1, &global, &wg, ev);
+    graf_args a = {ctx, NULL, op, GRAF_DTYPE_FLOAT32, 0, GRAF_SUCCESS};
+    a.st = graf_get_kernel(ctx, "compositing", o, op, &a.k);
+    graf_arg_u64(&a, r);
+    graf_arg_u32(&a, (cl_uint)n);
+    graf_arg_tensor(&a, raw, NULL);
+    graf_arg_tensor(&a, z_vals, NULL);
+    graf_arg_tensor(&a, rays_d, NULL);
+    graf_arg_tensor(&a, noise, raw);
+    graf_arg_u32(&a, mask);
+    for (int i = 0; i < 4; ++i) graf_arg_tensor(&a, per_ray[i], raw); /* absent: a dummy */
+    graf_arg_tensor(&a, last, raw);
+    if (a.st) return a.st;
+    return graf_enqueue_1d(ctx, a.k, op, r, o, ev);
 }
 
 graf_status graf_composite_forward(graf_context *ctx, const graf_build_options *options,
@@ -119,24 +138,10 @@ graf_status graf_composite_forward(graf_context *ctx, const graf_build_options *
     if (!st) st = check(ctx, op, disp, "disp", 0, dt, 1, r, 0, 0);
     if (!st) st = check(ctx, op, weights, "weights", 0, dt, 2, r, n, 0);
     if (st) return st;
-
-    graf_args a = {ctx, NULL, op, GRAF_DTYPE_FLOAT32, 0, GRAF_SUCCESS};
-    a.st = graf_get_kernel(ctx, "compositing", &o, op, &a.k);
     cl_uint mask = (depth ? OUT_DEPTH : 0) | (acc ? OUT_ACC : 0) | (disp ? OUT_DISP : 0) |
                    (weights ? OUT_WEIGHTS : 0);
-    graf_arg_u64(&a, r);
-    graf_arg_u32(&a, (cl_uint)n);
-    graf_arg_tensor(&a, raw, NULL);
-    graf_arg_tensor(&a, z_vals, NULL);
-    graf_arg_tensor(&a, rays_d, NULL);
-    graf_arg_tensor(&a, noise, raw);
-    graf_arg_u32(&a, mask);
-    graf_arg_tensor(&a, rgb, NULL);
-    graf_arg_tensor(&a, depth, raw);
-    graf_arg_tensor(&a, acc, raw);
-    graf_arg_tensor(&a, disp, raw);
-    graf_arg_tensor(&a, weights, raw);
-    return launch(&a, r, o.wg_x, ev);
+    const graf_tensor *const outs[4] = {rgb, depth, acc, disp};
+    return launch_composite(ctx, &o, op, r, n, raw, z_vals, rays_d, noise, mask, outs, weights, ev);
 }
 
 graf_status graf_composite_backward(graf_context *ctx, const graf_build_options *options,
@@ -165,22 +170,8 @@ graf_status graf_composite_backward(graf_context *ctx, const graf_build_options 
             return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT,
                              "%s: 'd_raw' overlaps '%s' (it is scratch between passes)", op,
                              in_names[i]);
-
-    graf_args a = {ctx, NULL, op, GRAF_DTYPE_FLOAT32, 0, GRAF_SUCCESS};
-    a.st = graf_get_kernel(ctx, "compositing", &o, op, &a.k);
     cl_uint mask = (d_rgb ? GRAD_RGB : 0) | (d_depth ? GRAD_DEPTH : 0) | (d_acc ? GRAD_ACC : 0) |
                    (d_disp ? GRAD_DISP : 0);
-    graf_arg_u64(&a, r);
-    graf_arg_u32(&a, (cl_uint)n);
-    graf_arg_tensor(&a, raw, NULL);
-    graf_arg_tensor(&a, z_vals, NULL);
-    graf_arg_tensor(&a, rays_d, NULL);
-    graf_arg_tensor(&a, noise, raw);
-    graf_arg_u32(&a, mask);
-    graf_arg_tensor(&a, d_rgb, raw);
-    graf_arg_tensor(&a, d_depth, raw);
-    graf_arg_tensor(&a, d_acc, raw);
-    graf_arg_tensor(&a, d_disp, raw);
-    graf_arg_tensor(&a, d_raw, NULL);
-    return launch(&a, r, o.wg_x, ev);
+    const graf_tensor *const grads[4] = {d_rgb, d_depth, d_acc, d_disp};
+    return launch_composite(ctx, &o, op, r, n, raw, z_vals, rays_d, noise, mask, grads, d_raw, ev);
 }
