@@ -124,49 +124,29 @@ static graf_status want_dtype(graf_context *ctx, const char *op, const char *nam
     return GRAF_SUCCESS;
 }
 
-/* Argument lists: a small builder that stops at the first failure. */
-typedef struct args {
-    graf_context *ctx;
-    cl_kernel k;
-    const char *name;
-    cl_uint i;
-    graf_status st;
-} args;
-
-static void arg_u64(args *a, cl_ulong v)
+/* Argument lists: launch.c's graf_args builder (stops at the first failure),
+ * plus a matrix operand as (buffer, element offset[, leading dimension]). */
+static void arg_mem(graf_args *a, cl_mem m) /* NULL is allowed: the kernel never reads it */
 {
-    if (!a->st) a->st = graf_set_arg(a->ctx, a->k, a->name, a->i, sizeof v, &v);
-    a->i++;
+    graf_arg_raw(a, sizeof m, &m);
 }
-static void arg_u32(args *a, cl_uint v)
-{
-    if (!a->st) a->st = graf_set_arg(a->ctx, a->k, a->name, a->i, sizeof v, &v);
-    a->i++;
-}
-static void arg_mem(args *a, cl_mem m) /* NULL is allowed: the kernel never reads it */
-{
-    if (!a->st) a->st = graf_set_arg(a->ctx, a->k, a->name, a->i, sizeof m, &m);
-    a->i++;
-}
-static void arg_mat(args *a, const mat *m, int with_ld)
+static void arg_mat(graf_args *a, const mat *m, int with_ld)
 {
     arg_mem(a, m ? m->buf : NULL);
-    arg_u64(a, m ? m->off : 0);
-    if (with_ld) arg_u64(a, m ? m->ld : 0);
+    graf_arg_u64(a, m ? m->off : 0);
+    if (with_ld) graf_arg_u64(a, m ? m->ld : 0);
 }
 
 static graf_status begin(graf_context *ctx, const graf_build_options *o, const char *name,
-                         args *a)
+                         graf_args *a)
 {
-    a->ctx = ctx;
-    a->name = name;
-    a->i = 0;
+    *a = (graf_args){ctx, NULL, name, o->dtype, 0, GRAF_SUCCESS};
     a->st = graf_get_kernel(ctx, "mlp", o, name, &a->k);
     return a->st;
 }
 
 /* The blocked kernels: dim 0 over column tiles, dim 1 over row tiles. */
-static graf_status launch_tiled(args *a, const graf_linear_tuning *t, size_t rows, size_t cols,
+static graf_status launch_tiled(graf_args *a, const graf_linear_tuning *t, size_t rows, size_t cols,
                                 size_t depth, cl_event *ev)
 {
     if (a->st) return a->st;
@@ -178,7 +158,7 @@ static graf_status launch_tiled(args *a, const graf_linear_tuning *t, size_t row
     return graf_enqueue(a->ctx, a->k, a->name, 3, global, local, ev);
 }
 
-static graf_status launch_2d(args *a, size_t d0, size_t d1, cl_event *ev)
+static graf_status launch_2d(graf_args *a, size_t d0, size_t d1, cl_event *ev)
 {
     if (a->st) return a->st;
     size_t local[2] = {HELPER_WG, 1};
@@ -201,10 +181,10 @@ graf_status graf_linear_transpose(graf_context *ctx, const graf_tensor *w, const
     if (st) return st;
     graf_build_options o = graf_build_options_default();
     o.dtype = w->dtype;
-    args a;
+    graf_args a;
     if (begin(ctx, &o, op, &a)) return a.st;
-    arg_u64(&a, mw.rows);
-    arg_u64(&a, mw.cols);
+    graf_arg_u64(&a, mw.rows);
+    graf_arg_u64(&a, mw.cols);
     arg_mat(&a, &mw, 1);
     arg_mat(&a, &mt, 1);
     return launch_2d(&a, mw.rows, mw.cols, ev);
@@ -256,18 +236,18 @@ graf_status graf_linear_forward(graf_context *ctx, const graf_tensor *x, const g
     graf_build_options o;
     graf_linear_tuning t;
     if ((st = resolve_tuning(ctx, op, GRAF_LINEAR_OP_FORWARD, dt, N, tuning, &o, &t))) return st;
-    args a;
+    graf_args a;
     if (begin(ctx, &o, op, &a)) return a.st;
-    arg_u64(&a, M);
-    arg_u64(&a, N);
-    arg_u64(&a, K);
-    arg_u32(&a, kflags);
+    graf_arg_u64(&a, M);
+    graf_arg_u64(&a, N);
+    graf_arg_u64(&a, K);
+    graf_arg_u32(&a, kflags);
     arg_mat(&a, &mx, 1);
     arg_mat(&a, &mw, 1);
     arg_mem(&a, b ? b->buffer : NULL);
-    arg_u64(&a, b_off);
+    graf_arg_u64(&a, b_off);
     arg_mat(&a, img_bias ? &mib : NULL, 1);
-    arg_u64(&a, img_bias ? rows_per_image : 1);
+    graf_arg_u64(&a, img_bias ? rows_per_image : 1);
     arg_mat(&a, &my, 1);
     return launch_tiled(&a, &t, M, N, 1, ev);
 }
@@ -311,12 +291,12 @@ graf_status graf_linear_backward_input(graf_context *ctx, const graf_tensor *dy,
     graf_build_options o;
     graf_linear_tuning t;
     if ((st = resolve_tuning(ctx, op, GRAF_LINEAR_OP_BACKWARD_INPUT, dt, K, tuning, &o, &t))) return st;
-    args a;
+    graf_args a;
     if (begin(ctx, &o, op, &a)) return a.st;
-    arg_u64(&a, M);
-    arg_u64(&a, N);
-    arg_u64(&a, K);
-    arg_u32(&a, kflags);
+    graf_arg_u64(&a, M);
+    graf_arg_u64(&a, N);
+    graf_arg_u64(&a, K);
+    graf_arg_u32(&a, kflags);
     arg_mat(&a, &mdy, 1);
     arg_mat(&a, (flags & GRAF_LINEAR_RELU) ? &my : NULL, 1);
     arg_mat(&a, &mw, 1);
@@ -412,7 +392,7 @@ graf_status graf_linear_backward_weight(graf_context *ctx, const graf_tensor *x,
     mat ms = {need, 1, 1, graf_tensor_elem_offset(scratch), scratch->buffer};
     const unsigned relu = flags & GRAF_LINEAR_RELU, acc = flags & GRAF_LINEAR_ACCUMULATE;
     const int bias_last = db || d_img_bias;
-    args a;
+    graf_args a;
 
     if (dw) { /* pass 1: chunk partials of dWᵀ; pass 2: their ordered sum, transposed */
         graf_build_options o;
@@ -420,11 +400,11 @@ graf_status graf_linear_backward_weight(graf_context *ctx, const graf_tensor *x,
         if ((st = resolve_tuning(ctx, op, GRAF_LINEAR_OP_BACKWARD_WEIGHT, dt, N, tuning, &o, &t))) return st;
         const size_t chunks = weight_chunks(M);
         if (begin(ctx, &o, "linear_backward_weight", &a)) return a.st;
-        arg_u64(&a, M);
-        arg_u64(&a, N);
-        arg_u64(&a, K);
-        arg_u32(&a, relu);
-        arg_u64(&a, GRAF_LINEAR_CHUNK_ROWS);
+        graf_arg_u64(&a, M);
+        graf_arg_u64(&a, N);
+        graf_arg_u64(&a, K);
+        graf_arg_u32(&a, relu);
+        graf_arg_u64(&a, GRAF_LINEAR_CHUNK_ROWS);
         arg_mat(&a, &mx, 1);
         arg_mat(&a, &mdy, 1);
         arg_mat(&a, relu ? &my : NULL, 1);
@@ -433,10 +413,10 @@ graf_status graf_linear_backward_weight(graf_context *ctx, const graf_tensor *x,
         if ((st = launch_tiled(&a, &t, K, N, chunks, NULL))) return st;
 
         if (begin(ctx, &o, "linear_backward_weight_reduce", &a)) return a.st;
-        arg_u64(&a, N);
-        arg_u64(&a, K);
-        arg_u64(&a, chunks);
-        arg_u32(&a, acc);
+        graf_arg_u64(&a, N);
+        graf_arg_u64(&a, K);
+        graf_arg_u64(&a, chunks);
+        graf_arg_u32(&a, acc);
         arg_mat(&a, &ms, 0);
         arg_mat(&a, &mdw, 1);
         if ((st = launch_2d(&a, K, N, bias_last ? NULL : ev))) return st;
@@ -445,12 +425,12 @@ graf_status graf_linear_backward_weight(graf_context *ctx, const graf_tensor *x,
         graf_build_options o = graf_build_options_default();
         o.dtype = dt;
         if (begin(ctx, &o, "linear_bias_grad_partial", &a)) return a.st;
-        arg_u64(&a, M);
-        arg_u64(&a, N);
-        arg_u32(&a, relu);
-        arg_u64(&a, rpi);
-        arg_u64(&a, BIAS_SEG_ROWS);
-        arg_u64(&a, segs);
+        graf_arg_u64(&a, M);
+        graf_arg_u64(&a, N);
+        graf_arg_u32(&a, relu);
+        graf_arg_u64(&a, rpi);
+        graf_arg_u64(&a, BIAS_SEG_ROWS);
+        graf_arg_u64(&a, segs);
         arg_mat(&a, &mdy, 1);
         arg_mat(&a, relu ? &my : NULL, 1);
         arg_mat(&a, &ms, 0);
@@ -459,13 +439,13 @@ graf_status graf_linear_backward_weight(graf_context *ctx, const graf_tensor *x,
         if ((st = launch_2d(&a, ceil_div(N, bias_vw), M ? images * segs : 0, NULL))) return st;
 
         if (begin(ctx, &o, "linear_bias_grad_reduce", &a)) return a.st;
-        arg_u64(&a, N);
-        arg_u64(&a, M ? images : 0);
-        arg_u64(&a, segs);
-        arg_u32(&a, acc | (db ? K_BIAS : 0) | (d_img_bias ? K_IMG_BIAS : 0));
+        graf_arg_u64(&a, N);
+        graf_arg_u64(&a, M ? images : 0);
+        graf_arg_u64(&a, segs);
+        graf_arg_u32(&a, acc | (db ? K_BIAS : 0) | (d_img_bias ? K_IMG_BIAS : 0));
         arg_mat(&a, &ms, 0);
         arg_mem(&a, db ? db->buffer : NULL);
-        arg_u64(&a, db_off);
+        graf_arg_u64(&a, db_off);
         arg_mat(&a, d_img_bias ? &mdib : NULL, 1);
         return launch_2d(&a, N, 1, ev);
     }
