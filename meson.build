@@ -51,6 +51,7 @@ kernel_files = files(
   'kernels/norm.cl',
   'kernels/spectral_norm.cl',
   'kernels/scene.cl',
+  'kernels/elementwise.cl',
 )
 install_data(kernel_files, install_dir: get_option('datadir') / 'graf_cl' / 'kernels')
 

@@ -1,5 +1,6 @@
 /* norm.cl — instance normalisation (nn.InstanceNorm2d defaults: affine off,
- * biased variance, eps), forward and backward, on planes of HW contiguous
+ * biased variance, eps), forward, backward and the second-order term of a
+ * forward-over-reverse pass (exact R1), on planes of HW contiguous
  * elements (NCHW: one plane per (n, c)).
  *
  * One work-item owns one plane and reads it with explicit vectors of NORM_VW
@@ -119,5 +120,88 @@ __kernel void instance_norm_backward(const uint planes, const uint hw,
     for (uint i = tail; i < hw; ++i) {
         const real xh = (xp[i] - m) * r;
         op[i] = r * (gp[i] - mg - xh * mgx);
+    }
+}
+
+/* The instance norm's term of a second-order (forward-over-reverse) pass,
+ * term = d/dh <a, J(h) hdot> per plane of n pixels (J = IN's Jacobian):
+ *   p = mean(xhat hdot), q = mean(a xhat), M = mean(a hdot) - mean(a) mean(hdot),
+ *   term = -r (q ydot + p abar) - r^2 xhat (M - p q),
+ * r = rstd, xhat = y (the forward's output), ydot = J hdot, abar = J a.
+ * out = term (accumulate 0) or out + term (accumulate 1).
+ * Derivation: <a, J hdot> = n r (mean(a t) - p q) with t = hdot - mean(hdot);
+ * d r/d h_i = -r^2 xhat_i / n and d mean(z xhat)/d h_i = (r/n)(z_i - mean(z) - xhat_i mean(z xhat)).
+ *
+ * One work-item per plane, like the kernels above: the five sums are taken
+ * in one pass over y, hdot and a (lane sums, then the fixed tree), then one
+ * pass writes out. Every sum is taken about shifts, the plane's first a and
+ * hdot (as the forward's K): M is a covariance, and p, q cancel too
+ * (mean(xhat) = 0), so with means large against the spread unshifted sums
+ * would lose u * mean / spread relative. Since mean(xhat) = 0 exactly,
+ * mean(xhat (hdot - h0)) = p; with the forward's rounded xhat the shifted
+ * form also drops that rounding's common part times the mean of hdot.
+ * A constant plane (xhat = 0 exactly from the forward) gives p = q = 0 and
+ * term = 0 exactly. */
+__kernel void instance_norm_second_order(const uint planes, const uint hw, const int accumulate,
+                                         __global const real *y, const ulong y_off,
+                                         __global const real *rstd, const ulong rstd_off,
+                                         __global const real *hdot, const ulong hdot_off,
+                                         __global const real *ydot, const ulong ydot_off,
+                                         __global const real *a, const ulong a_off,
+                                         __global const real *abar, const ulong abar_off,
+                                         __global real *out, const ulong out_off)
+{
+    const uint pl = get_global_id(0);
+    if (pl >= planes) return;
+    const ulong base = (ulong)pl * hw;
+    __global const real *yp = y + y_off + base;
+    __global const real *hp = hdot + hdot_off + base;
+    __global const real *ap = a + a_off + base;
+    const uint nv = hw / NORM_VW, tail = nv * NORM_VW;
+    const real inv_n = REAL_C(1.0) / (real)hw;
+    const real a0 = ap[0], h0 = hp[0];
+
+    normv s_yh = (normv)(REAL_C(0.0)), s_ay = s_yh, s_a = s_yh, s_h = s_yh, s_ah = s_yh;
+    for (uint i = 0; i < nv; ++i) {
+        const normv yv = NORM_VLOAD(i, yp), hv = NORM_VLOAD(i, hp), av = NORM_VLOAD(i, ap);
+        const normv da = av - (normv)(a0), dh = hv - (normv)(h0);
+        s_yh = fma(yv, dh, s_yh);
+        s_ay = fma(da, yv, s_ay);
+        s_a += da;
+        s_h += dh;
+        s_ah = fma(da, dh, s_ah);
+    }
+    real t_yh = REAL_C(0.0), t_ay = REAL_C(0.0), t_a = REAL_C(0.0), t_h = REAL_C(0.0),
+         t_ah = REAL_C(0.0);
+    for (uint i = tail; i < hw; ++i) {
+        const real da = ap[i] - a0, dh = hp[i] - h0;
+        t_yh = fma(yp[i], dh, t_yh);
+        t_ay = fma(da, yp[i], t_ay);
+        t_a += da;
+        t_h += dh;
+        t_ah = fma(da, dh, t_ah);
+    }
+    const real P = (norm_hsum(s_yh) + t_yh) * inv_n, Q = (norm_hsum(s_ay) + t_ay) * inv_n;
+    const real ma = (norm_hsum(s_a) + t_a) * inv_n, mh = (norm_hsum(s_h) + t_h) * inv_n;
+    const real M = (norm_hsum(s_ah) + t_ah) * inv_n - ma * mh;
+    const real r = rstd[rstd_off + pl];
+    const real c1 = -r * Q, c2 = -r * P, c3 = -r * r * (M - P * Q);
+
+    __global const real *dp = ydot + ydot_off + base;
+    __global const real *bp = abar + abar_off + base;
+    __global real *op = out + out_off + base;
+    if (accumulate) {
+        for (uint i = 0; i < nv; ++i) {
+            const normv t = fma((normv)(c1), NORM_VLOAD(i, dp),
+                                fma((normv)(c2), NORM_VLOAD(i, bp), (normv)(c3) * NORM_VLOAD(i, yp)));
+            NORM_VSTORE(NORM_VLOAD(i, op) + t, i, op);
+        }
+        for (uint i = tail; i < hw; ++i) op[i] += fma(c1, dp[i], fma(c2, bp[i], c3 * yp[i]));
+    } else {
+        for (uint i = 0; i < nv; ++i)
+            NORM_VSTORE(fma((normv)(c1), NORM_VLOAD(i, dp),
+                            fma((normv)(c2), NORM_VLOAD(i, bp), (normv)(c3) * NORM_VLOAD(i, yp))),
+                        i, op);
+        for (uint i = tail; i < hw; ++i) op[i] = fma(c1, dp[i], fma(c2, bp[i], c3 * yp[i]));
     }
 }

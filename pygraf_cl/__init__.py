@@ -38,6 +38,7 @@ from . import conv  # noqa: E402
 from . import norm  # noqa: E402
 from . import spectral_norm  # noqa: E402
 from . import scene  # noqa: E402
+from . import elementwise  # noqa: E402
 from . import discriminator  # noqa: E402
 
 __all__ = ["options", "program", "BuildOptions", "FEATURES", "default_queue", "kernel_dir"]

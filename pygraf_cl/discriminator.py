@@ -247,7 +247,8 @@ class Discriminator:
         same kernels; instance norm's Jacobian is symmetric, so its JVP is
         its backward kernel) then one reverse pass of Ṡ carrying a primal and
         a tangent adjoint. Only instance norm has a second-order term (W/σ
-        does not depend on x; LeakyReLU'' = 0); see _in_second_order.
+        does not depend on x; LeakyReLU'' = 0): norm.instance_norm_second_order,
+        added onto the primal adjoint in place (accumulate).
         Returns (R, {weight_orig: numpy})."""
         if normalisation not in R1_NORMALISATIONS:
             raise ValueError(f"discriminator: 'normalisation' must be one of {R1_NORMALISATIONS}")
@@ -291,9 +292,12 @@ class Discriminator:
             elif layer[0] == "in":
                 xin, mean, rstd = a
                 at_new = norm.instance_norm_backward(xin, mean, rstd, at)
-                extra = self._in_second_order(S["acts"][li + 1], rstd, hdot, tangents[li + 1],
-                                              at, at_new)
-                ap = extra if ap is None else norm.instance_norm_backward(xin, mean, rstd, ap) + extra
+                so = (S["acts"][li + 1], rstd, hdot, tangents[li + 1], at, at_new)  # y = IN's output
+                if ap is None:
+                    ap = norm.instance_norm_second_order(*so)
+                else:
+                    ap = norm.instance_norm_backward(xin, mean, rstd, ap)
+                    norm.instance_norm_second_order(*so, out=ap, accumulate=True)
                 at = at_new
             else:
                 if ap is not None:
@@ -305,27 +309,6 @@ class Discriminator:
             dw = spectral_norm.spectral_norm_backward(w, u, v, S["sn"][i][1], gw)
             out[f"main.{i}.weight_orig"] = (2.0 * c) * dw.get().astype(np.float64)
         return R, out
-
-    def _in_second_order(self, xhat, rstd, hdot, ydot, a, hdot_bar):
-        """∂/∂h of <a, J(h) ḣ> for instance norm, per (n, c) plane of n pixels:
-        with r = rstd, x̂ = the IN output, p = mean(x̂ ḣ), q = mean(a x̂),
-        M = mean(a ḣ) − mean(a) mean(ḣ), ẏ = J ḣ and ḣ̄ = J a (J symmetric):
-            −r (q ẏ + p ḣ̄) − r² x̂ (M − p q).
-        Derivation: <a, Jḣ> = n r (mean(a t) − p q) with t = ḣ − mean ḣ;
-        ∂r/∂h_i = −r² x̂_i / n and ∂mean(z x̂)/∂h_i = (r/n)(z_i − mean z − x̂_i mean(z x̂)).
-        Stopgap composed from reduce_sum_rows and pyopencl's element-wise
-        arithmetic; a norm-family kernel should replace it."""
-        from .reduce import reduce_sum_rows
-        planes = int(rstd.size)
-        hw = xhat.size // planes
-        mean = lambda z: reduce_sum_rows(z.reshape(planes, hw)) * self.dtype.type(1.0 / hw)  # noqa: E731
-        P, Q = mean(xhat * hdot), mean(a * xhat)
-        M = mean(a * hdot) - mean(a) * mean(hdot)
-        r = rstd.reshape(planes)
-        idx = cla.to_device(self.queue, (np.arange(xhat.size, dtype=np.int32) // hw))
-        ex = lambda v: cla.take(v, idx).reshape(xhat.shape)  # noqa: E731
-        c1, c2, c3 = -(r * Q), -(r * P), -(r * r * (M - P * Q))
-        return ex(c1) * ydot + ex(c2) * hdot_bar + ex(c3) * xhat
 
     def _weight_keys(self):
         return [k for k in self.params if k.endswith("weight_orig")]

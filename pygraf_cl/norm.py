@@ -1,4 +1,5 @@
-"""Wrappers of kernels/norm.cl (C: host/src/ops/norm.c): instance normalisation.
+"""Wrappers of kernels/norm.cl (C: host/src/ops/norm.c): instance normalisation,
+forward, backward and the second-order term of exact R1's forward-over-reverse pass.
 
 nn.InstanceNorm2d defaults: affine off, biased variance, eps 1e-5, statistics
 per (n, c) plane over H*W, always from the input (no running statistics).
@@ -28,17 +29,17 @@ def _get_kernel(context, name, options):
     return k
 
 
-def _geometry(x):
+def _geometry(x, name="x"):
     if x.dtype not in (np.float32, np.float64):
-        raise TypeError(f"instance_norm: 'x' must be float32 or float64, is {x.dtype}")
+        raise TypeError(f"instance_norm: '{name}' must be float32 or float64, is {x.dtype}")
     if x.ndim < 3:
-        raise ValueError(f"instance_norm: 'x' must be [N, C, ...] with a plane, is {x.ndim}-D")
+        raise ValueError(f"instance_norm: '{name}' must be [N, C, ...] with a plane, is {x.ndim}-D")
     planes = int(x.shape[0]) * int(x.shape[1])
     hw = x.size // planes if planes else 0
     if hw == 0 or planes == 0:
-        raise ValueError(f"instance_norm: 'x' has an empty shape {tuple(x.shape)}")
+        raise ValueError(f"instance_norm: '{name}' has an empty shape {tuple(x.shape)}")
     if x.size > 2**32 - 1:
-        raise ValueError("instance_norm: 'x' too large for 32-bit indexing")
+        raise ValueError(f"instance_norm: '{name}' too large for 32-bit indexing")
     return planes, hw
 
 
@@ -82,4 +83,42 @@ def instance_norm_backward(x, mean, rstd, dy, out=None):
     k(x.queue, (round_up(planes, WG),), (WG,), np.uint32(planes), np.uint32(hw),
       *buffer_and_offset(x, "x"), *buffer_and_offset(mean, "mean"),
       *buffer_and_offset(rstd, "rstd"), *buffer_and_offset(dy, "dy"), *buffer_and_offset(out, "dx"))
+    return out
+
+
+def _overlaps(a, b):
+    """True when two arrays share bytes of one cl_mem."""
+    if a.base_data is None or b.base_data is None or a.base_data.int_ptr != b.base_data.int_ptr:
+        return False
+    return a.offset < b.offset + b.nbytes and b.offset < a.offset + a.nbytes
+
+
+def instance_norm_second_order(y, rstd, hdot, ydot, a, abar, out=None, accumulate=False):
+    """The instance norm's term of a second-order (forward-over-reverse) pass,
+    per (n, c) plane (J = the Jacobian at the forward's input, symmetric):
+        term = d/dh <a, J(h) hdot> = -r (q ydot + p abar) - r^2 y (M - p q),
+        p = mean(y hdot), q = mean(a y), M = mean(a hdot) - mean(a) mean(hdot),
+    r = rstd and y = xhat (the forward's output and saved rstd), hdot the
+    input tangent, ydot = J hdot, a the output tangent's adjoint, abar = J a.
+    out = term, or out += term with accumulate=True (then out is required).
+    Returns out, which may not alias the inputs."""
+    planes, hw = _geometry(y, "y")
+    dt = y.dtype
+    _check(rstd, "rstd", y.shape[:2], dt)
+    ins = {"hdot": hdot, "ydot": ydot, "a": a, "abar": abar}
+    for name, t in ins.items():
+        _check(t, name, y.shape, dt)
+    if out is None:
+        if accumulate:
+            raise ValueError("instance_norm_second_order: accumulate=True needs 'out'")
+        out = cla.empty_like(y)
+    _check(out, "out", y.shape, dt)
+    for name, t in dict(y=y, rstd=rstd, **ins).items():
+        if _overlaps(out, t):
+            raise ValueError(f"instance_norm_second_order: 'out' overlaps '{name}'")
+    k = _get_kernel(y.context, "instance_norm_second_order", BuildOptions(dtype=dt, wg_x=WG))
+    k(y.queue, (round_up(planes, WG),), (WG,), np.uint32(planes), np.uint32(hw),
+      np.int32(1 if accumulate else 0), *buffer_and_offset(y, "y"), *buffer_and_offset(rstd, "rstd"),
+      *buffer_and_offset(hdot, "hdot"), *buffer_and_offset(ydot, "ydot"), *buffer_and_offset(a, "a"),
+      *buffer_and_offset(abar, "abar"), *buffer_and_offset(out, "out"))
     return out

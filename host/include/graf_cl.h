@@ -63,6 +63,7 @@
 #include "graf_cl/norm.h"
 #include "graf_cl/spectral_norm.h"
 #include "graf_cl/scene.h"
+#include "graf_cl/elementwise.h"
 
 /* Files: safetensors checkpoints, .npy arrays, YAML configurations, images. */
 #include "graf_cl/io.h"

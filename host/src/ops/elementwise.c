@@ -1,5 +1,8 @@
 #include "elementwise.h"
 
+#include <float.h>
+#include <math.h>
+
 graf_status graf_ew_launch(graf_context *ctx, const graf_ew_call *c, cl_event *event)
 {
     if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", c->kernel);
@@ -54,4 +57,90 @@ graf_status graf_ew_launch(graf_context *ctx, const graf_ew_call *c, cl_event *e
     size_t global = graf_round_up(n, local);
     if (n && !global) return graf_fail(ctx, GRAF_ERROR_SIZE_OVERFLOW, "%s: global size", c->kernel);
     return graf_enqueue(ctx, k, c->kernel, 1, &global, &local, event);
+}
+
+/* ------------------------------------------------------------------------
+ * The elementwise family's own ops (kernels/elementwise.cl,
+ * graf_cl/elementwise.h): the launcher above serves them too. */
+/* 1 when two validated dense tensors share bytes of one buffer. */
+static int ew_overlaps(const graf_tensor *a, const graf_tensor *b)
+{
+    if (a->buffer != b->buffer) return 0;
+    size_t na = graf_tensor_numel(a) * graf_dtype_size(a->dtype);
+    size_t nb = graf_tensor_numel(b) * graf_dtype_size(b->dtype);
+    if (!na || !nb) return 0;
+    return a->offset < b->offset + nb && b->offset < a->offset + na;
+}
+
+/* A scalar the kernel receives as `real`: finite there (float32 rounds 1e300 to Inf). */
+static int ew_finite_in(double v, graf_dtype dtype)
+{
+    return isfinite(v) && (dtype == GRAF_DTYPE_FLOAT64 || fabs(v) <= FLT_MAX);
+}
+
+graf_status graf_axpby(graf_context *ctx, double alpha, const graf_tensor *x, double beta,
+                       const graf_tensor *y, cl_event *event)
+{
+    const char *op = "axpby";
+    if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
+    graf_status st = graf_check_dense(ctx, x, op, "x");
+    if (!st) st = graf_check_dense(ctx, y, op, "y");
+    if (st) return st;
+    if (!ew_finite_in(alpha, x->dtype))
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: alpha must be finite in x's dtype, got %g",
+                         op, alpha);
+    if (!ew_finite_in(beta, x->dtype))
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: beta must be finite in x's dtype, got %g",
+                         op, beta);
+    if (ew_overlaps(x, y))
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'y' overlaps 'x' (y may not alias x)", op);
+    graf_ew_call c = {"elementwise", op, 2, {alpha, beta}, 2, {x, y}, {"x", "y"}};
+    return graf_ew_launch(ctx, &c, event);
+}
+
+graf_status graf_image_hflip(graf_context *ctx, const graf_tensor *x, const graf_tensor *u,
+                             double p, const graf_tensor *y, cl_event *event)
+{
+    const char *op = "image_hflip";
+    if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
+    graf_status st = graf_check_dense(ctx, x, op, "x");
+    if (st) return st;
+    if (x->ndim < 2)
+        return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: x must be [B][...][W] (>= 2-D), is %d-D",
+                         op, x->ndim);
+    const size_t n = graf_tensor_numel(x), images = x->shape[0], w = x->shape[x->ndim - 1];
+    if ((st = graf_check_dense(ctx, u, op, "u")) || (st = graf_check_dense(ctx, y, op, "y")))
+        return st;
+    if (u->dtype != x->dtype)
+        return graf_fail(ctx, GRAF_ERROR_DTYPE_MISMATCH, "%s: tensor 'u' dtype differs from x's", op);
+    if (y->dtype != x->dtype)
+        return graf_fail(ctx, GRAF_ERROR_DTYPE_MISMATCH, "%s: tensor 'y' dtype differs from x's", op);
+    if (graf_tensor_numel(u) != images)
+        return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH,
+                         "%s: tensor 'u' has %zu elements, expected one per image (%zu)", op,
+                         graf_tensor_numel(u), images);
+    if (graf_tensor_numel(y) != n)
+        return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: tensor 'y' has %zu elements, 'x' has %zu",
+                         op, graf_tensor_numel(y), n);
+    if (isnan(p)) return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: p is NaN", op);
+    if (!ew_finite_in(p, x->dtype)) p = p > 0 ? INFINITY : -INFINITY; /* (float)1e300 is undefined */
+    if (ew_overlaps(y, x))
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'y' overlaps 'x' (y may not alias x)", op);
+    if (ew_overlaps(y, u))
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'y' overlaps 'u'", op);
+
+    graf_build_options o = graf_build_options_default();
+    o.dtype = x->dtype;
+    cl_kernel k;
+    if ((st = graf_get_kernel(ctx, "elementwise", &o, op, &k))) return st;
+    graf_args a = {ctx, k, op, x->dtype, 0, GRAF_SUCCESS};
+    graf_arg_u64(&a, n);
+    graf_arg_u64(&a, n ? n / images : 1); /* per image; n = 0 launches nothing */
+    graf_arg_u64(&a, w ? w : 1);
+    graf_arg_real(&a, p);
+    graf_arg_tensor(&a, x, NULL);
+    graf_arg_tensor(&a, u, NULL);
+    graf_arg_tensor(&a, y, NULL);
+    if (a.st) return a.st;
+    return graf_enqueue_1d(ctx, k, op, n, &o, event);
 }

@@ -1,43 +1,66 @@
 /* norm.c — host wrappers of kernels/norm.cl (pygraf_cl/norm.py mirrors this). */
 #include "../internal.h"
 
-#define NORM_WG 8u /* local size of both kernels: one plane per work-item */
+#define NORM_WG 8u /* local size of every kernel: one plane per work-item */
 
-static graf_status check(graf_context *ctx, const char *op, const graf_tensor *t, const char *name,
-                         graf_dtype dtype, size_t numel)
+/* t dense, of dtype, with numel elements; errors name t and `ref`, the tensor
+ * whose geometry the op takes. */
+static graf_status check_like(graf_context *ctx, const char *op, const graf_tensor *t,
+                              const char *name, const char *ref, graf_dtype dtype, size_t numel)
 {
     graf_status st = graf_tensor_validate(ctx, t, name);
     if (st) return st;
     if (!graf_tensor_is_contiguous(t))
         return graf_fail(ctx, GRAF_ERROR_NOT_CONTIGUOUS, "%s: tensor '%s' must be dense", op, name);
     if (t->dtype != dtype)
-        return graf_fail(ctx, GRAF_ERROR_DTYPE_MISMATCH, "%s: tensor '%s' dtype differs from x's",
-                         op, name);
+        return graf_fail(ctx, GRAF_ERROR_DTYPE_MISMATCH, "%s: tensor '%s' dtype differs from %s's",
+                         op, name, ref);
     if (graf_tensor_numel(t) != numel)
         return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: tensor '%s' has %zu elements, expected %zu",
                          op, name, graf_tensor_numel(t), numel);
     return GRAF_SUCCESS;
 }
 
-/* planes = N*C, hw = the rest, from x; x itself validated. */
-static graf_status planes_of(graf_context *ctx, const char *op, const graf_tensor *x,
-                             size_t *planes, size_t *hw)
+static graf_status check(graf_context *ctx, const char *op, const graf_tensor *t, const char *name,
+                         graf_dtype dtype, size_t numel)
 {
-    graf_status st = graf_tensor_validate(ctx, x, "x");
+    return check_like(ctx, op, t, name, "x", dtype, numel);
+}
+
+/* planes = N*C, hw = the rest, from x (named `name`); x itself validated. */
+static graf_status planes_of_named(graf_context *ctx, const char *op, const graf_tensor *x,
+                                   const char *name, size_t *planes, size_t *hw)
+{
+    graf_status st = graf_tensor_validate(ctx, x, name);
     if (st) return st;
     if (!graf_tensor_is_contiguous(x))
-        return graf_fail(ctx, GRAF_ERROR_NOT_CONTIGUOUS, "%s: tensor 'x' must be dense", op);
+        return graf_fail(ctx, GRAF_ERROR_NOT_CONTIGUOUS, "%s: tensor '%s' must be dense", op, name);
     if (x->ndim < 3)
-        return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: x must be [N][C][...], is %d-D", op,
-                         x->ndim);
+        return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: %s must be [N][C][...], is %d-D", op,
+                         name, x->ndim);
     size_t n = graf_tensor_numel(x);
     *planes = x->shape[0] * x->shape[1];
     if (!n)
-        return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: x is empty", op);
+        return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "%s: %s is empty", op, name);
     if (n > 0xffffffffu)
-        return graf_fail(ctx, GRAF_ERROR_SIZE_OVERFLOW, "%s: x exceeds 2^32 elements", op);
+        return graf_fail(ctx, GRAF_ERROR_SIZE_OVERFLOW, "%s: %s exceeds 2^32 elements", op, name);
     *hw = n / *planes;
     return GRAF_SUCCESS;
+}
+
+static graf_status planes_of(graf_context *ctx, const char *op, const graf_tensor *x,
+                             size_t *planes, size_t *hw)
+{
+    return planes_of_named(ctx, op, x, "x", planes, hw);
+}
+
+/* 1 when two validated dense tensors share bytes of one buffer. */
+static int overlaps(const graf_tensor *a, const graf_tensor *b)
+{
+    if (a->buffer != b->buffer) return 0;
+    size_t na = graf_tensor_numel(a) * graf_dtype_size(a->dtype);
+    size_t nb = graf_tensor_numel(b) * graf_dtype_size(b->dtype);
+    return na && nb && a->offset < b->offset + nb && b->offset < a->offset + na;
 }
 
 static graf_status set_mem(graf_context *ctx, cl_kernel k, const char *name, cl_uint *i,
@@ -112,6 +135,49 @@ graf_status graf_instance_norm_backward(graf_context *ctx, const graf_tensor *x,
     if (!st) st = set_mem(ctx, k, op, &i, dy);
     if (!st) st = set_mem(ctx, k, op, &i, dx);
     if (st) return st;
+    size_t local = NORM_WG, global = graf_round_up(planes, local);
+    return graf_enqueue(ctx, k, op, 1, &global, &local, ev);
+}
+
+graf_status graf_instance_norm_second_order(graf_context *ctx, const graf_tensor *y,
+                                            const graf_tensor *rstd, const graf_tensor *hdot,
+                                            const graf_tensor *ydot, const graf_tensor *a,
+                                            const graf_tensor *abar, int accumulate,
+                                            const graf_tensor *out, cl_event *ev)
+{
+    const char *op = "instance_norm_second_order";
+    if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
+    size_t planes, hw;
+    graf_status st = planes_of_named(ctx, op, y, "y", &planes, &hw);
+    if (st) return st;
+    const graf_tensor *ins[] = {rstd, hdot, ydot, a, abar};
+    const char *names[] = {"rstd", "hdot", "ydot", "a", "abar"};
+    for (int i = 0; i < 5; ++i)
+        if ((st = check_like(ctx, op, ins[i], names[i], "y", y->dtype, i ? planes * hw : planes)))
+            return st;
+    if ((st = check_like(ctx, op, out, "out", "y", y->dtype, planes * hw))) return st;
+    if (accumulate != 0 && accumulate != 1)
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: accumulate must be 0 or 1, got %d",
+                         op, accumulate);
+    if (overlaps(out, y))
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'out' overlaps 'y'", op);
+    for (int i = 0; i < 5; ++i)
+        if (overlaps(out, ins[i]))
+            return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'out' overlaps '%s'", op,
+                             names[i]);
+    graf_build_options o = graf_build_options_default();
+    o.dtype = y->dtype;
+    o.wg_x = NORM_WG; /* the forward's and backward's build: one program */
+    cl_kernel k;
+    if ((st = graf_get_kernel(ctx, "norm", &o, op, &k))) return st;
+    graf_args g = {ctx, k, op, y->dtype, 0, GRAF_SUCCESS};
+    graf_arg_u32(&g, (cl_uint)planes);
+    graf_arg_u32(&g, (cl_uint)hw);
+    graf_arg_i32(&g, accumulate);
+    graf_arg_tensor(&g, y, NULL);
+    for (int i = 0; i < 5; ++i) graf_arg_tensor(&g, ins[i], NULL);
+    graf_arg_tensor(&g, out, NULL);
+    if (g.st) return g.st;
     size_t local = NORM_WG, global = graf_round_up(planes, local);
     return graf_enqueue(ctx, k, op, 1, &global, &local, ev);
 }
