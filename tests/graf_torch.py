@@ -6,6 +6,7 @@ and for clarity, not copied from GRAF's code. State-dict names are GRAF's
 (pts_linears.<i>, views_linears.0, feature_linear, alpha_linear,
 rgb_linear), so a state dict written here loads into libgraf_cl and back.
 """
+import copy
 import math
 
 import torch
@@ -128,28 +129,33 @@ def _query(net, z, rays_o, rays_d, z_vals, dim_appearance, multires, multires_vi
 
 
 def render_rays(net, z, rays_o, rays_d, near, far, n_samples, dim_appearance, multires=10, multires_views=4,
-                white_bkgd=True, use_viewdirs=True, n_importance=0, weight_jitter=None):
+                white_bkgd=True, use_viewdirs=True, n_importance=0, jitter=None):
     """Volume-renders rays [R, 3] of one latent code, deterministically;
     with n_importance > 0, NeRF's hierarchical pass on the same network.
-    weight_jitter: a generator; the coarse weights are then perturbed at
-    float32-error level (4e-6 relative, plus 1e-6 of the ray's largest
-    weight absolute) before the pdf, to measure how float32 error in the
-    weights moves the output (the fine depths invert a cdf).
+    jitter: (generator, sigma_std) perturbs the coarse pass at float32-error
+    level before the pdf, to measure how float32 error there moves the output
+    (the fine depths invert a cdf of the coarse weights): every coarse σ_raw
+    by N(0, sigma_std²) absolute (see float32_sigma_error) and the weights by
+    4e-6 relative (compositing's rounding).
     Returns rgb [R, 3], depth [R], acc [R] and the last sample's σ_raw [R]."""
     t = torch.linspace(0.0, 1.0, n_samples, dtype=rays_o.dtype)
     z_vals = (near * (1.0 - t) + far * t).expand(rays_o.shape[0], n_samples)
     args = (dim_appearance, multires, multires_views, use_viewdirs)
     raw = _query(net, z, rays_o, rays_d, z_vals, *args)
+    if n_importance and jitter is not None:
+        # A float32 MLP's error in σ_raw is absolute (it does not shrink with σ),
+        # so a small weight α·T ≈ σ·δ·T carries a relative error that grows as σ
+        # falls; on a nearly empty ray every weight is small, Σw is comparable to
+        # NeRF's 1e-5 pad, and the whole pdf moves. Perturbing the weights
+        # relative to the ray's largest one instead misses exactly those rays.
+        noise = torch.randn((2,) + tuple(z_vals.shape), generator=jitter[0], dtype=raw.dtype)
+        raw = torch.cat([raw[..., :3], raw[..., 3:] + jitter[1] * noise[0][..., None]], -1)
     rgb, depth, acc, _, weights = raw2outputs(raw, z_vals, rays_d, white_bkgd)
     if n_importance:
         mids = 0.5 * (z_vals[:, 1:] + z_vals[:, :-1])
         inner = weights[:, 1:-1].detach()
-        if weight_jitter is not None:
-            # float32 weights carry relative error ~4e-6 and, for tiny ones
-            # (α of a small σ), an absolute error ~1e-6 of the ray's largest weight
-            noise = torch.randn((2,) + tuple(inner.shape), generator=weight_jitter, dtype=inner.dtype)
-            scale = inner.amax(-1, keepdim=True)
-            inner = (inner * (1 + 4e-6 * noise[0]) + 1e-6 * scale * noise[1]).clamp(min=0)
+        if jitter is not None:
+            inner = inner * (1 + 4e-6 * noise[1][:, 1:-1])
         fine = sample_pdf(mids, inner, n_importance).detach()
         z_vals, _ = torch.sort(torch.cat([z_vals, fine], -1), -1)
         raw = _query(net, z, rays_o, rays_d, z_vals, *args)
@@ -173,15 +179,33 @@ def patch_rays(size, focal, c2w, params, K):
 
 @torch.no_grad()
 def render(net, z, c2w, size, focal, near, far, n_samples, dim_appearance, multires=10, multires_views=4,
-           white_bkgd=True, use_viewdirs=True, n_importance=0, weight_jitter=None):
+           white_bkgd=True, use_viewdirs=True, n_importance=0, jitter=None):
     """Deterministic full-image render of one latent code (no perturbation, no noise).
     Returns rgb [S, S, 3] in [0, 1] (before GRAF's ×2−1), depth [S, S], acc [S, S]
     and the last sample's σ_raw [S, S] (see last_sample_unstable)."""
     rays_o, rays_d = get_rays(size, size, focal, c2w)
     out = render_rays(net, z, rays_o.reshape(-1, 3), rays_d.reshape(-1, 3), near, far, n_samples, dim_appearance,
-                      multires, multires_views, white_bkgd, use_viewdirs, n_importance, weight_jitter)
+                      multires, multires_views, white_bkgd, use_viewdirs, n_importance, jitter)
     return (out[0].reshape(size, size, 3), out[1].reshape(size, size), out[2].reshape(size, size),
             out[3].reshape(size, size))
+
+
+@torch.no_grad()
+def float32_sigma_error(net, z, c2w, size, focal, near, far, n_samples, dim_appearance, multires=10,
+                        multires_views=4, use_viewdirs=True):
+    """The largest |σ_raw in float32 − σ_raw in float64| over render's coarse
+    samples: the size of a float32 MLP's error in σ_raw on these points,
+    measured with a float32 copy of the network on float32 rays (torch float32
+    is not a reference, but its rounding error has the size of any float32
+    implementation's: libgraf_cl's rms error measured 0.8–1.0× torch's)."""
+    def coarse(model, dtype):
+        rays_o, rays_d = get_rays(size, size, focal, c2w.to(dtype))
+        rays_o, rays_d = rays_o.reshape(-1, 3), rays_d.reshape(-1, 3)
+        t = torch.linspace(0.0, 1.0, n_samples, dtype=dtype)
+        z_vals = (near * (1.0 - t) + far * t).expand(rays_o.shape[0], n_samples)
+        return _query(model, z.to(dtype), rays_o, rays_d, z_vals, dim_appearance, multires, multires_views,
+                      use_viewdirs)[..., 3].double()
+    return float((coarse(copy.deepcopy(net).float(), torch.float32) - coarse(net, torch.float64)).abs().max())
 
 
 def last_sample_unstable(sigma_last, margin=2e-5):

@@ -104,12 +104,6 @@ def test_render_equals_torch(tmp_path, oracle, white):
         _assert_close(name, got, w, want[3], 1e-4 * (12.5 if name == "depth" else 1.0), oracle.seed)
 
 
-# Known defect (open): on ~1 seed in 10 a few pixels of the hierarchical
-# render differ from torch by up to 8e-4 while the measured conditioning
-# spread is ~1e-5, so something other than float32 rounding differs (suspects:
-# sample_pdf's compensated cdf vs torch's cumsum at bin knots, merge ties).
-# Run and reported every time; recorded as XFAIL when it happens.
-@pytest.mark.xfail(strict=False, reason="hierarchical render: rare 1e-4..8e-4 pixel mismatches, cause open")
 def test_render_hierarchical_equals_torch(tmp_path, oracle):
     """--importance M: NeRF's fine pass (same network, det sampling, sorted merge)."""
     spec = SMALL
@@ -124,25 +118,44 @@ def test_render_hierarchical_equals_torch(tmp_path, oracle):
     want = _torch_render(net, z, poses, *args, spec, importance=12)
     got = np.load(str(tmp_path / "out.npy"))
     # The fine depths invert a cdf of the coarse weights: d depth / d cdf = bin
-    # width / pdf, large in near-empty bins (tests/test_sampling.py). So the
-    # output inherits the float32 error of the weights amplified by that
-    # conditioning. Measure the amplification in the reference itself: perturb
-    # the weights at float32-rounding level (4e-6 relative) and take the spread;
-    # the bar is 1e-4 plus 4× that spread, per pixel.
+    # width / pdf (tests/test_sampling.py), so the output inherits the float32
+    # error of the coarse pass amplified by that conditioning. It is worst on
+    # nearly empty rays: a float32 MLP's error in σ_raw is absolute (~1e-5), the
+    # weights there are ~1e-4..1e-2, and the pdf's normaliser Σ(w + 1e-5) is only
+    # a few times its padding, so fine depths move by up to ~1e-2 and pixels
+    # by up to ~1e-3 — torch's own float32 coarse pass does the same (the
+    # reference's fine pass on libgraf_cl's coarse weights reproduces
+    # libgraf_cl's pixels to ~2e-6: the error is not in the fine pass). The
+    # amplification is measured in the reference itself: every coarse σ_raw is
+    # perturbed by N(0, s²), s the largest float32 σ error on these points
+    # (graf_torch.float32_sigma_error), weights by 4e-6 relative; the bar is
+    # 1e-4 plus 4× the spread of 8 such renders, per pixel. 8 draws and the
+    # largest error (not the rms): moving a sample by ~1e-3 turns the phase
+    # of the 2^9 frequency by ~0.5 rad, so the response is not monotone in
+    # the perturbation and a few small draws can miss a pixel's range (the
+    # kernels chained from Python, 100 seeds: worst error / bar 0.24 this way,
+    # 3.4 with 4 draws at the rms error).
     focal = 8 / 2 / math.tan(math.radians(15))
+    z0, c2w = torch.from_numpy(z[0]).double(), torch.from_numpy(poses[0]).double()
+    sigma_err = gt.float32_sigma_error(net, z0, c2w, 8, focal, 7.5, 12.5, 16, spec["z_app"])
+    # a float32 MLP of this size errs by ~1e-5 in σ_raw; much more would make the bar meaningless
+    assert sigma_err < 1e-4, f"float32 σ error {sigma_err:.2e} [seed {oracle.seed}]"
     spread = np.zeros_like(want[0])
-    for k in range(4):
-        jit = torch.Generator().manual_seed(oracle.seed + k)
-        alt = gt.render(net, torch.from_numpy(z[0]).double(), torch.from_numpy(poses[0]).double(), 8, focal, 7.5,
-                        12.5, 16, spec["z_app"], n_importance=12, weight_jitter=jit)[0].numpy()
+    for k in range(8):
+        jit = (torch.Generator().manual_seed(oracle.seed + k), sigma_err)
+        alt = gt.render(net, z0, c2w, 8, focal, 7.5, 12.5, 16, spec["z_app"], n_importance=12, jitter=jit)[0].numpy()
         spread = np.maximum(spread, np.abs(alt - want[0][0]))
     unstable = gt.last_sample_unstable(torch.from_numpy(want[3])).numpy()
     err = np.where(unstable[..., None], 0, np.abs(got - want[0]))
     bound = 1e-4 + 4 * spread
     worst = np.unravel_index(np.argmax(err / bound), err.shape)
+    loose = int((bound.max(-1) > 2e-4).sum())
     assert np.all(err <= bound), (f"rgb error {err[worst]:.3e} > bound {bound[worst]:.3e} at {worst} "
-                                  f"(spread {spread[worst]:.3e}) [seed {oracle.seed}]")
-    print(f"hierarchical: max error {err.max():.2e}, max spread {spread.max():.2e}")
+                                  f"(spread {spread[worst]:.3e}; float32 σ error {sigma_err:.2e}; {loose} of 64 "
+                                  f"pixels ill-conditioned, bound > 2e-4; {int(unstable.sum())} unstable rays "
+                                  f"excluded) [seed {oracle.seed}]")
+    print(f"hierarchical: max error {err.max():.2e}, max spread {spread.max():.2e}, worst error/bound "
+          f"{(err / bound).max():.2f}, {loose} of 64 pixels with bound > 2e-4")
 
 
 def test_render_graf_default_network(tmp_path, oracle):

@@ -240,6 +240,67 @@ def test_sample_pdf_work_group_size_is_a_build_option(oracle):
     _check_pdf(oracle, 37, 9, 17, "random", False, np.float32, BuildOptions(wg_x=16))
 
 
+def _hard_rows():
+    """Constructed rows (Nb = 6 bins) for the cases where NeRF's sample_pdf is
+    delicate; with det u = linspace(0, 1, 13), u = j/12 lands on every cdf knot
+    k/6 of a uniform pdf."""
+    bins = np.tile(np.linspace(2.0, 8.0, 7), (7, 1))
+    bins[5] = [2.0, 3.0, 3.0, 4.0, 4.0, 4.0, 5.0]  # ties: zero-width bins
+    w = np.zeros((7, 6))
+    w[1] = 0.3  # equal weights: uniform pdf, u on every knot (either side gives bins[k])
+    w[2] = [0.50003, 0, 0, 0.5, 0, 0]  # Σw' > 1: the empty bins' pdf < 1e-5, denominator → 1;
+    #                                    u = 1/2 falls mid-way inside empty bin 1 (cdf 0.499995 … 0.500005)
+    w[3] = [0, 0, 6e-4, 0, 0, 0]  # nearly empty ray: Σw' ≈ 7e-4, only ~10× its 6e-5 padding
+    w[4] = [1.0, 0, 0, 0, 0, 0]  # one-hot first bin, replaced denominators after it
+    w[5] = [0.2, 0.0, 0.4, 0.1, 0.0, 0.3]  # with the tied bins
+    w[6] = [1e-7, 0, 2e-7, 0, 0, 1e-7]  # weights far below the pad: ≈ uniform
+    return bins, w  # row 0: all zero (uniform)
+
+
+@pytest.mark.parametrize("dtype", DTYPES, ids=lambda d: np.dtype(d).name)
+@pytest.mark.parametrize("det", (True, False), ids=("det", "u_on_knots"))
+def test_sample_pdf_hard_cases(oracle, det, dtype):
+    """Zero-weight bins (with and without replaced denominators), u exactly on
+    cdf knots, tied bins and a nearly empty ray (the shape of the rays on which
+    the hierarchical render is ill-conditioned, tests/test_render.py) follow
+    NeRF's formula to the conditioning bound; in float64 that bound is ~1e-12:
+    the compensated cdf, the right-side search, the det grid and the 1e-5
+    denominators agree with torch's cumsum/searchsorted at the knots."""
+    bins, weights = _hard_rows()
+    r, ni = bins.shape[0], 13
+    if det:
+        u_used = det_u(r, ni)
+
+        def run(bins, weights, samples):
+            smp.sample_pdf(bins, weights, n_importance=ni, out=samples)
+
+        def ref(bins, weights):
+            return {"samples": sample_pdf_ref(bins, weights, det_u(r, ni))[0]}
+        inputs = {"bins": bins, "weights": weights}
+    else:
+        # u exactly on every interior knot of the (dtype-rounded) weights' cdf,
+        # except where the bin left of it has a replaced denominator: there the
+        # formula jumps by a bin width (see unambiguous_u), a discontinuity of
+        # NeRF's, not a rounding question; plus 0, 1 and each bin's middle.
+        w = weights.astype(dtype).astype(np.float64) + 1e-5
+        pdf = w / w.sum(-1, keepdims=True)
+        cdf = np.concatenate([np.zeros((r, 1)), np.cumsum(pdf, -1)], -1)
+        mid = 0.5 * (cdf[:, 1:] + cdf[:, :-1])
+        knots = np.where(pdf[:, :-1] < 1e-5, mid[:, :-1], cdf[:, 1:-1])
+        u = np.concatenate([np.zeros((r, 1)), knots, mid, np.ones((r, 1))], -1)
+        ni = u.shape[1]
+        u_used = torch.from_numpy(u.astype(dtype).astype(np.float64))
+
+        def run(bins, weights, u, samples):
+            smp.sample_pdf(bins, weights, u=u, out=samples)
+
+        def ref(bins, weights, u):
+            return {"samples": sample_pdf_ref(bins, weights, u)[0]}
+        inputs = {"bins": bins, "weights": weights, "u": u}
+    oracle.check(run, ref, inputs, {"samples": (r, ni)}, dtype=dtype,
+                 tol=pdf_tolerance(dtype, bins, weights, u_used))
+
+
 def test_sample_pdf_zero_weights_is_uniform_and_finite(queue):
     """All-zero weights: the pdf is uniform (w + 1e-5 everywhere), so det samples
     are linspace over [bins[0], bins[-1]] — finite, no 0/0."""
