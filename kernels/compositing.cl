@@ -46,14 +46,6 @@ inline real comp_sigmoid(const real v)
     return v >= REAL_C(0.0) ? r : e * r;
 }
 
-inline void comp_kahan(real *sum, real *comp, const real v)
-{
-    const real y = v - *comp;
-    const real t = *sum + y;
-    *comp = (t - *sum) - y;
-    *sum = t;
-}
-
 /* Everything about sample k that depends on it alone. */
 typedef struct comp_sample {
     real a;     /* σ_raw + noise, the ReLU's input */
@@ -112,7 +104,7 @@ inline comp_trans comp_trans_start(void)
 inline void comp_trans_step(comp_trans *tr, const comp_sample *s)
 {
 #ifdef GRAF_FEATURE_STABLE_COMPOSITING
-    comp_kahan(&tr->s, &tr->s_comp, s->x);
+    graf_kahan_add(&tr->s, &tr->s_comp, s->x);
     tr->t = GRAF_EXP(-tr->s);
 #else
     tr->t *= s->f;
@@ -151,11 +143,11 @@ void composite_forward(const ulong n_rays, const uint n,
     for (uint k = 0; k < n; ++k) {
         const comp_sample s = comp_load(rr, zr, nr, k, n, dnorm);
         const real w = s.alpha * tr.t;
-        comp_kahan(&c0, &c0c, w * comp_sigmoid(rr[4 * k + 0]));
-        comp_kahan(&c1, &c1c, w * comp_sigmoid(rr[4 * k + 1]));
-        comp_kahan(&c2, &c2c, w * comp_sigmoid(rr[4 * k + 2]));
-        comp_kahan(&dep, &depc, w * zr[k]);
-        comp_kahan(&ac, &acc_c, w);
+        graf_kahan_add(&c0, &c0c, w * comp_sigmoid(rr[4 * k + 0]));
+        graf_kahan_add(&c1, &c1c, w * comp_sigmoid(rr[4 * k + 1]));
+        graf_kahan_add(&c2, &c2c, w * comp_sigmoid(rr[4 * k + 2]));
+        graf_kahan_add(&dep, &depc, w * zr[k]);
+        graf_kahan_add(&ac, &acc_c, w);
         if (out_mask & COMP_OUT_WEIGHTS) wr[k] = w;
         comp_trans_step(&tr, &s);
     }
@@ -236,8 +228,8 @@ void composite_backward(const ulong n_rays, const uint n,
         for (uint k = 0; k < n; ++k) {
             const comp_sample s = comp_load(rr, zr, nr, k, n, dnorm);
             const real w = s.alpha * tr.t;
-            comp_kahan(&dep, &depc, w * zr[k]);
-            comp_kahan(&ac, &acc_c, w);
+            graf_kahan_add(&dep, &depc, w * zr[k]);
+            graf_kahan_add(&ac, &acc_c, w);
             comp_trans_step(&tr, &s);
         }
         const real den = ac + COMP_EPS;

@@ -112,17 +112,9 @@ void sample_midpoints(const ulong n_rays, const uint n,
     for (uint i = 0; i + 1 < n; ++i) mr[i] = REAL_C(0.5) * (zr[i + 1] + zr[i]);
 }
 
-/* One compensated (Kahan) step: sum += v. With positive terms the partial
- * sums stay monotone and within ~2 eps of exact, which matters here: the
- * sample's error is the cdf's error divided by the bin's pdf. */
-inline void kahan_add(real *sum, real *comp, const real v)
-{
-    const real y = v - *comp;
-    const real t = *sum + y;
-    *comp = (t - *sum) - y;
-    *sum = t;
-}
-
+/* The cdf is summed with graf_kahan_add (graf_common.clh): with positive
+ * terms the partial sums stay monotone and within ~2 eps of exact, which
+ * matters here: the sample's error is the cdf's error divided by the bin's pdf. */
 /* Inverse-transform sampling of the piecewise-constant pdf given by weights
  * over bins (NeRF's sample_pdf, graf.md §3):
  *   w' = w + 1e-5;  cdf = [0, cumsum(w' / Σw')];  idx = searchsorted(cdf, u, right)
@@ -151,7 +143,7 @@ void sample_pdf(const ulong n_rays, const uint nb, const uint ni, const int has_
     const real pad = REAL_C(1e-5);
 
     real total = REAL_C(0.0), comp = REAL_C(0.0);
-    for (uint j = 0; j < nb; ++j) kahan_add(&total, &comp, wr[j] + pad);
+    for (uint j = 0; j < nb; ++j) graf_kahan_add(&total, &comp, wr[j] + pad);
 
     for (uint s = 0; s < ni; ++s) {
         const real us = has_u ? ur[s] : unit_linspace(s, ni);
@@ -161,7 +153,7 @@ void sample_pdf(const ulong n_rays, const uint nb, const uint ni, const int has_
         if (idx) {
             real run = REAL_C(0.0), c = REAL_C(0.0);
             for (uint k = 1; k <= nb; ++k) {
-                kahan_add(&run, &c, wr[k - 1] + pad);
+                graf_kahan_add(&run, &c, wr[k - 1] + pad);
                 const real cdf_k = k == nb ? REAL_C(1.0) : run / total;
                 if (!(cdf_k <= us)) break;
                 cdf_below = cdf_k;

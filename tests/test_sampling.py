@@ -240,6 +240,31 @@ def test_sample_pdf_work_group_size_is_a_build_option(oracle):
     _check_pdf(oracle, 37, 9, 17, "random", False, np.float32, BuildOptions(wg_x=16))
 
 
+def test_sample_pdf_fast_math_keeps_the_compensated_cdf(oracle, queue):
+    """GRAF_FAST_MATH builds pass -cl-fast-relaxed-math, which lets the
+    compiler reassociate the Kahan step into a plain sum; graf_kahan_add's
+    pragma keeps it compensated. Checked per sample against its own
+    conditioning, eps·(|z| + Δ/p) (Δ the bin's width, p its pdf: a cdf error
+    δ moves the sample by δ·Δ/p): the compensated cdf is within ~2 eps and the
+    interpolation adds a few roundings of z, so 4 units bound it (measured
+    ~1.0 with fast math, 0.9 without). Weights log-normal over ~6 decades make
+    small-pdf bins common; with a plain sum (pragma removed) the error was 7 to 95
+    units over the seeds tried (8 with
+    the uniform² weights of the other tests)."""
+    r, nb, ni = 1024, 62, 128
+    bins = _bins(oracle, r, nb).astype(np.float32)
+    w = np.exp(3.0 * oracle.randn(r, nb)).astype(np.float32)
+    u = oracle.uniform(0.0, 1.0, r, ni).astype(np.float32)
+    out = cla.empty(queue, (r, ni), np.float32)
+    smp.sample_pdf(*(cla.to_device(queue, a) for a in (bins, w)), u=cla.to_device(queue, u), out=out,
+                   options=BuildOptions(fast_math=True))
+    want, _, denom, width = sample_pdf_ref(*(torch.from_numpy(a.astype(np.float64)) for a in (bins, w, u)))
+    want = want.numpy()
+    unit = np.finfo(np.float32).eps * (np.abs(want) + (width.abs() / denom).numpy())
+    worst = float(np.max(np.abs(out.get() - want) / unit))
+    assert worst <= 4.0, f"fast-math sample_pdf error {worst:.3g} eps·(|z|+Δ/p) > 4 [seed {oracle.seed}]"
+
+
 def _hard_rows():
     """Constructed rows (Nb = 6 bins) for the cases where NeRF's sample_pdf is
     delicate; with det u = linspace(0, 1, 13), u = j/12 lands on every cdf knot
