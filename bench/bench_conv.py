@@ -79,7 +79,13 @@ def main():
     ap.add_argument("--layers", default="0,1,2,3", help="which of the 4 layers")
     ap.add_argument("--gap", type=float, default=0.02, help="seconds of sleep before each timed call")
     ap.add_argument("--no-extra", action="store_true", help="skip instance norm / spectral norm")
+    ap.add_argument("--threads", type=int, default=0,
+                    help="threads for both sides (torch.set_num_threads and PoCL's "
+                         "POCL_MAX_PTHREAD_COUNT); 0: their defaults")
     args = ap.parse_args()
+    if args.threads > 0:  # before the first platform query (default_queue)
+        os.environ["POCL_MAX_PTHREAD_COUNT"] = str(args.threads)
+        torch.set_num_threads(args.threads)
     if args.repeats < 5:
         ap.error("--repeats must be >= 5")
     dtype = np.dtype(args.dtype)
@@ -88,7 +94,8 @@ def main():
     queue = default_queue()
     print(f"# {datetime.date.today()}  {cpu_model()}  torch {torch.__version__} "
           f"({torch.get_num_threads()} threads)  device {queue.device.name.strip()}  "
-          f"batch {args.batch} {dtype.name}  median of {args.repeats}, gap {args.gap} s")
+          f"({queue.device.max_compute_units} compute units)  batch {args.batch} {dtype.name}  "
+          f"median of {args.repeats}, gap {args.gap} s  load average {os.getloadavg()[0]:.2f}")
     rng = np.random.default_rng(0)
     for tile in tiles:
         label = "library default (per op: see pygraf_cl.conv.default_tile)" if tile is None else str(tile)
@@ -143,6 +150,7 @@ def main():
                           f"{ca:10.3f}{cb:10.3f}{flops / a / 1e6:9.1f}")
         print(f"{'all':<16}{'sum':<17}{totals[0]:9.3f}{totals[1]:10.3f}{totals[0] / totals[1]:7.2f}"
               f"{totals[2]:10.3f}{totals[3]:10.3f}")
+        print(f"# load average at the end {os.getloadavg()[0]:.2f}")
     if not args.no_extra:
         extra(queue, args, dtype, tdtype, rng)
 

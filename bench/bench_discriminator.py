@@ -33,6 +33,15 @@ import pygraf_cl.discriminator as dsc  # noqa: E402
 from pygraf_cl.program import default_queue  # noqa: E402
 
 
+def set_threads(n):
+    """Both sides on n threads (0: leave the defaults). PoCL reads
+    POCL_MAX_PTHREAD_COUNT when the platform is first queried, so this must
+    run before default_queue()."""
+    if n > 0:
+        os.environ["POCL_MAX_PTHREAD_COUNT"] = str(n)
+        torch.set_num_threads(n)
+
+
 def torch_model(ndf):
     mods = []
     for layer in dsc.architecture(32, ndf):
@@ -72,7 +81,12 @@ def main():
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--ndf", type=int, default=64)
+    ap.add_argument("--threads", type=int, default=0,
+                    help="threads for both sides (torch.set_num_threads and PoCL's "
+                         "POCL_MAX_PTHREAD_COUNT); 0: their defaults. One thread each is far "
+                         "less sensitive to other jobs on shared cores than two")
     args = ap.parse_args()
+    set_threads(args.threads)
     B, q = args.batch, default_queue()
     torch.manual_seed(0)
     m = torch_model(args.ndf).train()
@@ -118,11 +132,13 @@ def main():
 
     print(f"GRAF discriminator step, B={B} real + {B} fake 32x32 patches, ndf {args.ndf}, "
           f"float32; torch {torch.__version__} threads {torch.get_num_threads()}; "
-          f"device {q.device.name.strip()}; median of {args.repeats}")
+          f"device {q.device.name.strip()} ({q.device.max_compute_units} compute units); "
+          f"median of {args.repeats}; load average {os.getloadavg()[0]:.2f}")
     print(f"{'step':<16}{'ours ms':>10}{'torch ms':>10}{'ratio':>8}{'cpu ours':>10}{'cpu torch':>10}{'cpu ratio':>10}")
     for name, r1 in (("D fwd+bwd", None), ("D+R1 exact", "exact"), ("D+R1 FD", "fd")):
         a, b, ca, cb = measure(ours(r1), theirs(r1), args.repeats)
         print(f"{name:<16}{a:>10.1f}{b:>10.1f}{a / b:>8.2f}{ca:>10.1f}{cb:>10.1f}{ca / cb:>10.2f}")
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
     r1_errors(d, m, xr, xr_h)
 
 

@@ -11,13 +11,13 @@
  *   conv2d_forward              Cout           weight panel     x (NHWC)
  *   conv2d_backward_input       Cin (>= VW)    weight panel     dy (NHWC)
  *   conv2d_backward_input_rows  row pixels     dy (NCHW)        weight
- *   conv2d_backward_weight_cin  Cin (>= VW)    x (phase-split)  dy (NHWC)
- *   conv2d_backward_weight      Cout           dy (NHWC)        x (NHWC)
+ *   conv2d_backward_weight      k = (ci,kh,kw) patch matrix     dy (NCHW)
  *
  * The host first packs the activations into zero-padded copies
- * (conv2d_pack_nhwc / _nchw / _blocked), so the inner loops read contiguous
- * memory and need no bounds checks, and the weight into panels of
- * GRAF_TILE_M lanes (conv2d_pack_weight_*), zero beyond the last channel.
+ * (conv2d_pack_nhwc / _nchw) or the patch matrix (conv2d_pack_cols), so the
+ * inner loops read contiguous memory and need no bounds checks, and the
+ * weight into panels of GRAF_TILE_M lanes (conv2d_pack_weight_*), zero
+ * beyond the last channel.
  * Every output element is one sequential sum inside one work-item:
  * deterministic, no atomics. Pixels (channels) past the end of a tile are
  * clamped onto a valid one (computed, then not stored), so no load ever
@@ -27,11 +27,13 @@
 
 #if GRAF_DTYPE == 1
 #define CONV_VW 8
+typedef double16 conv_real16;
 typedef double8 realv;
 #define CONV_VLOAD vload8
 #define CONV_VSTORE vstore8
 #else
 #define CONV_VW 16
+typedef float16 conv_real16;
 typedef float16 realv;
 #define CONV_VLOAD vload16
 #define CONV_VSTORE vstore16
@@ -187,39 +189,6 @@ __kernel void conv2d_pack_nhwc_fill(const uint pixels, const uint C, const uint 
     for (uint c = first; c < Cp; ++c) out[c] = REAL_C(0.0);
 }
 
-/* dst[cb][n][phh][phw][hq][wq][l] = x[n][cb*TILE_M + l][phh + sh*hq - pt][phw + sw*wq - pl],
- * 0 outside and for channels >= C: the padded input split into its stride
- * phases, channel blocks outermost, for the weight gradient with lanes over
- * Cin. For one tap, consecutive output pixels of a row then read consecutive
- * TILE_M-element chunks. One work-item per chunk. */
-__kernel void conv2d_pack_blocked(const uint chunks, const uint N, const uint C, const uint H,
-                                  const uint W, const uint sh, const uint sw, const uint Hq,
-                                  const uint Wq, const uint pt, const uint pl,
-                                  __global const real *src, const ulong src_off,
-                                  __global real *dst, const ulong dst_off)
-{
-    const uint i = get_global_id(0);
-    if (i >= chunks) return;
-    uint t = i;
-    const uint wq = t % Wq;
-    t /= Wq;
-    const uint hq = t % Hq;
-    t /= Hq;
-    const uint phw = t % sw;
-    t /= sw;
-    const uint phh = t % sh;
-    t /= sh;
-    const uint n = t % N, cb = t / N;
-    const int h = (int)(phh + sh * hq) - (int)pt, w = (int)(phw + sw * wq) - (int)pl;
-    __global real *out = dst + dst_off + (ulong)i * GRAF_TILE_M;
-    const uint c0 = cb * GRAF_TILE_M;
-    const int inside = h >= 0 && h < (int)H && w >= 0 && w < (int)W;
-    __global const real *in = src + src_off + ((ulong)n * C * H + (inside ? (uint)h : 0)) * W +
-                              (inside ? (uint)w : 0);
-    for (uint l = 0; l < GRAF_TILE_M; ++l)
-        out[l] = inside && c0 + l < C ? in[(ulong)(c0 + l) * H * W] : REAL_C(0.0);
-}
-
 /* Weight panels. Both are transposes of w with the lanes (TILE_M channels)
  * innermost. A work-item moves CONV_VW lanes x all taps of one other
  * channel: it reads CONV_VW runs of KH*KW contiguous elements of w and
@@ -361,53 +330,61 @@ __kernel void conv2d_forward(const uint N, const uint Cin, const uint Hp, const 
  * dyp: dy packed NHWC, padded to [N][OHp][OWp][Cout] with PT, PL before, so
  * every (oh, ow) a pixel reaches lands inside (zeros off the real image).
  * wd: conv2d_pack_weight_backward_input panels.
- * A work-item takes TN pixels of one input row that share a stride phase
- * (iw = phw + sw*j): they use the same taps and consecutive ow. Work-items
- * are ordered by phase class (ih % sh, iw % sw) first, so that consecutive
+ * The input pixels of one stride phase class (ih % sh, iw % sw) use the
+ * same taps; a work-item takes TN consecutive pixels of one class in the
+ * order (n, ihc, jc), ih = phh + sh*ihc, iw = phw + sw*jc, over a grid of
+ * Hc = ceil(H/sh) x Wc = ceil(W/sw) per image (positions past the class's
+ * own rows or columns are skipped), so tiles run across rows and images
+ * and none is mostly empty when a phase row is short (4 pixels at
+ * 256->512). Work-items are ordered by class first, so that consecutive
  * ones use the same ceil(KH/sh)*ceil(KW/sw) taps of the weight panel and
- * find them in cache. Global: (sh*sw*N*Hc*nbw, Cin blocks); Hc =
- * ceil(H/sh) rows per class, nbw = blocks of TN per phase row. */
+ * find them in cache. Global: (sh*sw*nqb, Cin blocks); nqb = tiles of TN
+ * per class = ceil(N*Hc*Wc / TN). */
 __kernel void conv2d_backward_input(const uint N, const uint Cin, const uint H, const uint W,
                                     const uint Cout, const uint OHp, const uint OWp,
                                     const uint KH, const uint KW, const uint sh, const uint sw,
                                     const uint ph, const uint pw, const uint PT, const uint PL,
-                                    const uint Hc, const uint nbw,
+                                    const uint Hc, const uint Wc, const uint nqb,
                                     __global const real *dyp, const ulong dyp_off,
                                     __global const real *wd, const ulong wd_off,
                                     __global real *dx, const ulong dx_off)
 {
-    uint g = get_global_id(0);
-    const uint cb = get_global_id(1);
-    if (g >= sh * sw * N * Hc * nbw) return;
-    const uint jb = g % nbw;
-    g /= nbw;
-    const uint ihc = g % Hc;
-    g /= Hc;
-    const uint n = g % N;
-    g /= N;
-    const uint phw = g % sw, phh = g / sw;
-    const uint ih = phh + sh * ihc;
-    /* Pixels of this phase in the row, and how many of this block exist. */
-    const uint ncol = phw < W ? (W - phw + sw - 1) / sw : 0;
-    const uint j0 = jb * TN;
-    if (ih >= H || j0 >= ncol) return;
-    const uint nvalid = min((uint)TN, ncol - j0);
-
-    uint off[TN];
-    _Pragma("unroll") for (int j = 0; j < TN; ++j) off[j] = min((uint)j, nvalid - 1) * Cout;
+    const uint g = get_global_id(0), cb = get_global_id(1);
+    if (g >= sh * sw * nqb) return;
+    const uint qb = g % nqb, cls = g / nqb;
+    const uint phw = cls % sw, phh = cls / sw;
+    /* Rows and columns this class has (it is empty past the image). */
+    const uint rows = phh < H ? (H - phh + sh - 1) / sh : 0;
+    const uint cols = phw < W ? (W - phw + sw - 1) / sw : 0;
+    if (!rows || !cols) return;
+    const uint HWc = Hc * Wc, Q = N * HWc;
+    /* Per pixel: whether it exists, its dyp offset at the class's first tap
+     * (kh0, kw0) and its dx offset. Missing pixels are clamped onto pixel
+     * (0, 0, 0) of the class: computed, not stored. */
+    uint off[TN], dst[TN], valid = 0;
+    const uint kh0 = (phh + ph) % sh, kw0 = (phw + pw) % sw;
+    _Pragma("unroll") for (int j = 0; j < TN; ++j) {
+        const uint q = qb * TN + j;
+        uint n = q / HWc, r = q % HWc, ihc = r / Wc, jc = r % Wc;
+        if (q < Q && ihc < rows && jc < cols) valid |= 1u << j;
+        else n = ihc = jc = 0;
+        const uint ih = phh + sh * ihc, iw = phw + sw * jc;
+        const uint ohp = (uint)(((int)(ih + ph) - (int)kh0) / (int)sh + (int)PT);
+        const uint owp = (uint)(((int)(iw + pw) - (int)kw0) / (int)sw + (int)PL);
+        off[j] = ((n * OHp + ohp) * OWp + owp) * Cout;
+        dst[j] = (n * Cin * H + ih) * W + iw;
+    }
+    if (!valid) return;
 
     realv acc[TMV][TN];
     ACC_ZERO(acc);
-    const uint kh0 = (ih + ph) % sh, kw0 = (phw + pw) % sw;
-    const uint iw0 = phw + sw * j0;
-    __global const real *dyn = dyp + dyp_off + (ulong)n * OHp * OWp * Cout;
+    __global const real *dyb = dyp + dyp_off;
     for (uint kh = kh0; kh < KH; kh += sh) {
-        const uint ohp = (uint)(((int)(ih + ph) - (int)kh) / (int)sh + (int)PT);
         for (uint kw = kw0; kw < KW; kw += sw) {
-            const uint owp = (uint)(((int)(iw0 + pw) - (int)kw) / (int)sw + (int)PL);
-            __global const real *src = dyn + ((ulong)ohp * OWp + owp) * Cout;
+            /* Each further tap moves every pixel's (oh, ow) back by the same amount. */
+            const uint back = (((kh - kh0) / sh) * OWp + (kw - kw0) / sw) * Cout;
             __global const real *px[TN];
-            _Pragma("unroll") for (int j = 0; j < TN; ++j) px[j] = src + off[j];
+            _Pragma("unroll") for (int j = 0; j < TN; ++j) px[j] = dyb + (off[j] - back);
             __global const real *a_ptr =
                 wd + wd_off + (((ulong)cb * KH + kh) * KW + kw) * Cout * GRAF_TILE_M;
             for (int co = 0; co < (int)Cout; ++co) {
@@ -418,15 +395,16 @@ __kernel void conv2d_backward_input(const uint N, const uint Cin, const uint H, 
             }
         }
     }
-    __global real *out = dx + dx_off + (ulong)n * Cin * H * W + (ulong)ih * W + iw0;
+    const ulong plane = (ulong)H * W;
     _Pragma("unroll") for (int j = 0; j < TN; ++j) {
-        if ((uint)j >= nvalid) continue;
+        if (!(valid & (1u << j))) continue;
+        __global real *out = dx + dx_off + dst[j];
         _Pragma("unroll") for (int t = 0; t < TMV; ++t) {
             real v[CONV_VW];
             CONV_VSTORE(acc[t][j], 0, v);
             for (int l = 0; l < CONV_VW; ++l) {
                 const uint ci = cb * GRAF_TILE_M + t * CONV_VW + l;
-                if (ci < Cin) out[(ulong)ci * H * W + j * sw] = v[l];
+                if (ci < Cin) out[ci * plane] = v[l];
             }
         }
     }
@@ -534,141 +512,110 @@ __kernel void conv2d_pack_nchw(const uint rows, const uint H, const uint W, cons
 
 /* ----------------------------------------------------- backward weight */
 
-/* dw[co][ci][kh][kw] = sum_{n,oh,ow} dy[n][co][oh][ow] * x[n][ci][oh*sh-ph+kh][ow*sw-pw+kw]
- * xp: as for the forward. dyt: dy packed NHWC unpadded, [N*OH*OW][CoutP],
- * CoutP a multiple of TILE_M (zeros beyond Cout). Used for few input
- * channels (Cin < CONV_VW), where K = Cin*KH*KW is small: a work-item owns
- * TILE_M output channels and TN consecutive k = (kh*KW + kw)*Cin + ci (within
- * one kh they are contiguous in xp), so that few work-items share a column
- * block of dyt, which each streams over all N*OH*OW pixels.
- * Global: (ceil(K/TN), Cout blocks). */
-__kernel void conv2d_backward_weight(const uint N, const uint Cin, const uint Hp, const uint Wp,
-                                     const uint Cout, const uint CoutP, const uint OH,
-                                     const uint OW, const uint KH, const uint KW, const uint sh,
-                                     const uint sw,
-                                     __global const real *xp, const ulong xp_off,
-                                     __global const real *dyt, const ulong dyt_off,
-                                     __global real *dw, const ulong dw_off)
+/* dst[kb][p][l] = x[n][ci][oh*sh - ph + kh][ow*sw - pw + kw] for the column
+ * k = kb*TILE_M + l = (ci*KH + kh)*KW + kw (PyTorch's order of a weight
+ * row) and p = (n*OH + oh)*OW + ow; 0 outside x and for K <= k < Kp: the
+ * patch matrix (im2col) of x in blocks of TILE_M columns, each block P
+ * contiguous rows, for conv2d_backward_weight. (Unblocked, [P][Kp],
+ * consecutive rows of one block lie Kp elements apart, a power of two at
+ * GRAF's layers: they fall into the same few cache sets and the kernel ran
+ * 2.6x slower.) A work-item writes the KH*KW taps of one input channel c
+ * (or zeros for the padding columns, c >= Cin) for the OW pixels of one
+ * output row (n, oh). Global: (ceil(Kp / (KH*KW)), N*OH). */
+__kernel void conv2d_pack_cols(const uint N, const uint Cin, const uint H, const uint W,
+                               const uint OH, const uint OW, const uint KH, const uint KW,
+                               const uint sh, const uint sw, const uint ph, const uint pw,
+                               const uint Kp,
+                               __global const real *src, const ulong src_off,
+                               __global real *dst, const ulong dst_off)
 {
-    const uint taps = KH * KW, R = KW * Cin, K = KH * R;
-    const uint k0 = get_global_id(0) * TN, cb = get_global_id(1);
-    if (k0 >= K) return;
-    uint off[TN];
-    _Pragma("unroll") for (int j = 0; j < TN; ++j) {
-        const uint k = min(k0 + j, K - 1);
-        off[j] = (k / R) * Wp * Cin + k % R;
+    const uint c = get_global_id(0), row = get_global_id(1), taps = KH * KW;
+    if (row >= N * OH || c * taps >= Kp) return;
+    const ulong block = (ulong)N * OH * OW * GRAF_TILE_M;
+    const uint k0 = c * taps;
+    __global real *out = dst + dst_off + (ulong)row * OW * GRAF_TILE_M;
+#define COLS_AT(ow, k) out[(ulong)(ow) * GRAF_TILE_M + ((k) / GRAF_TILE_M) * block + (k) % GRAF_TILE_M]
+    if (c >= Cin) {
+        for (uint ow = 0; ow < OW; ++ow)
+            for (uint k = k0; k < min(k0 + taps, Kp); ++k) COLS_AT(ow, k) = REAL_C(0.0);
+        return;
     }
-    realv acc[TMV][TN];
-    ACC_ZERO(acc);
-    /* One flat loop over the output pixels p = (n, oh, ow): the patch
-     * pointers step by sw*Cin, and jump at the end of each output row and
-     * image (OW is 4..16 in GRAF: nested loops would exit every few steps). */
-    __global const real *a_ptr = dyt + dyt_off + cb * GRAF_TILE_M;
-    __global const real *base = xp + xp_off;
-    int offs[TN];
-    _Pragma("unroll") for (int j = 0; j < TN; ++j) offs[j] = (int)off[j];
-    const int step = (int)(sw * Cin);
-    const int row_jump = (int)((sh * Wp - OW * sw) * Cin);
-    const int image_jump = (int)((Hp - OH * sh) * Wp * Cin);
-    const int P = (int)(N * OH * OW);
-    int ow = 0, oh = 0;
-    for (int p = 0; p < P; ++p) {
-        realv a[TMV];
-        _Pragma("unroll") for (int t = 0; t < TMV; ++t) a[t] = CONV_VLOAD(t, a_ptr);
-        a_ptr += CoutP;
-        _Pragma("unroll") for (int j = 0; j < TN; ++j) {
-            const realv b = (realv)(base[offs[j]]);
-            _Pragma("unroll") for (int t = 0; t < TMV; ++t) acc[t][j] = fma(a[t], b, acc[t][j]);
+    const uint n = row / OH, oh = row % OH;
+    const int ih0 = (int)(oh * sh) - (int)ph;
+    __global const real *in = src + src_off + ((ulong)n * Cin + c) * H * W;
+    for (uint ow = 0; ow < OW; ++ow) {
+        const int iw0 = (int)(ow * sw) - (int)pw;
+#if GRAF_TILE_M % 16 == 0
+        if (KH == 4 && KW == 4 && ih0 >= 0 && ih0 + 4 <= (int)H && iw0 >= 0 && iw0 + 4 <= (int)W) {
+            /* A 4x4 window inside x (GRAF's convolutions): 4 row loads, one
+             * store of 16 contiguous columns (k0 = 16c: within one block). */
+            __global const real *r0 = in + (uint)ih0 * W + (uint)iw0;
+            const conv_real16 v = (conv_real16)(vload4(0, r0), vload4(0, r0 + W),
+                                                vload4(0, r0 + 2 * W), vload4(0, r0 + 3 * W));
+            vstore16(v, 0, &COLS_AT(ow, k0));
+            continue;
         }
-        int delta = step;
-        if (++ow == (int)OW) {
-            ow = 0;
-            delta += row_jump;
-            if (++oh == (int)OH) {
-                oh = 0;
-                delta += image_jump;
-            }
-        }
-        base += delta;
-    }
-    _Pragma("unroll") for (int j = 0; j < TN; ++j) {
-        const uint k = min(k0 + j, K - 1); /* clamped: rewrites the last one, same value */
-        const uint kh = k / R, kw = (k % R) / Cin, ci = k % Cin;
-        __global real *out = dw + dw_off + ci * taps + kh * KW + kw;
-        _Pragma("unroll") for (int t = 0; t < TMV; ++t) {
-            real v[CONV_VW];
-            CONV_VSTORE(acc[t][j], 0, v);
-            for (int l = 0; l < CONV_VW; ++l) {
-                const uint co = cb * GRAF_TILE_M + t * CONV_VW + l;
-                if (co < Cout) out[(ulong)co * K] = v[l];
+#endif
+        uint k = k0;
+        for (uint kh = 0; kh < KH; ++kh) {
+            const int ih = ih0 + (int)kh;
+            const int row_in = ih >= 0 && ih < (int)H;
+            for (uint kw = 0; kw < KW; ++kw, ++k) {
+                const int iw = iw0 + (int)kw;
+                COLS_AT(ow, k) = row_in && iw >= 0 && iw < (int)W ? in[(uint)ih * W + (uint)iw]
+                                                                  : REAL_C(0.0);
             }
         }
     }
+#undef COLS_AT
 }
 
-/* The same dw with the lanes over input channels, for Cin >= the vector
- * width: then a work-item's output (TILE_M input channels x TN output
- * channels of one tap) lies in TN runs of TILE_M*KH*KW contiguous elements,
- * which the KH*KW tap work-items that run one after another share in
- * cache; with lanes over Cout each lane would store to its own distant row
- * of dw. Vectors: xb = conv2d_pack_blocked of x (phase-split, channel
- * blocks outermost), so along an output row they are consecutive. Scalars:
- * dyt = dy packed [N*OH*OW][Cout]. Global: (KH*KW*ceil(Cout/TN), Cin blocks). */
-__kernel void conv2d_backward_weight_cin(const uint N, const uint Cin, const uint Hq,
-                                         const uint Wq, const uint Cout,
-                                         const uint OH, const uint OW, const uint KH,
-                                         const uint KW, const uint sh, const uint sw,
-                                         __global const real *xb, const ulong xb_off,
-                                         __global const real *dyt, const ulong dyt_off,
-                                         __global real *dw, const ulong dw_off)
+/* dw[co][k] = sum_p dy[n][co][r] * cols[p][k], p = n*OHW + r: the weight
+ * gradient as a GEMM with the lanes over k = (ci, kh, kw), dw's contiguous
+ * dimension, so a work-item's TILE_M x TN outputs are TN runs of TILE_M
+ * contiguous elements, stored as whole vectors (with lanes over channels
+ * each lane stored to its own distant row, and those scattered stores cost
+ * as much as the FMAs: 3.1 of 6.7 ms at 256->512, batch 8, one thread).
+ * Vectors: cols = conv2d_pack_cols [Kp/TILE_M][P][TILE_M];
+ * scalars: dy as it is (NCHW), TN output channels. Work-items of one k
+ * block are consecutive (dim 0 runs over output-channel blocks) and share
+ * its column block in cache. Global: (ceil(Cout/TN), Kp/TILE_M). */
+__kernel void conv2d_backward_weight(const uint N, const uint Cout, const uint OHW,
+                                     const uint K, const uint Kp,
+                                     __global const real *cols, const ulong cols_off,
+                                     __global const real *dy, const ulong dy_off,
+                                     __global real *dw, const ulong dw_off)
 {
-    const uint taps = KH * KW, g = get_global_id(0), cb = get_global_id(1);
-    const uint tap = g % taps, co0 = (g / taps) * TN;
-    if (co0 >= Cout) return;
-    const uint kh = tap / KW, kw = tap % KW;
-    int offs[TN];
-    _Pragma("unroll") for (int j = 0; j < TN; ++j) offs[j] = (int)min(co0 + j, Cout - 1);
+    const uint co0 = get_global_id(0) * TN, kb = get_global_id(1);
+    if (co0 >= Cout || kb * GRAF_TILE_M >= Kp) return;
+    uint boff[TN];
+    _Pragma("unroll") for (int j = 0; j < TN; ++j) boff[j] = min(co0 + j, Cout - 1) * OHW;
     realv acc[TMV][TN];
     ACC_ZERO(acc);
-    /* chunk (cb, n = 0, phase of the tap, hq = kh/sh, wq = kw/sw) */
-    __global const real *a_ptr =
-        xb + xb_off +
-        ((((ulong)cb * N * sh + kh % sh) * sw + kw % sw) * Hq * Wq + (kh / sh) * Wq + kw / sw) *
-            GRAF_TILE_M;
-    __global const real *b_ptr = dyt + dyt_off;
-    const int step = GRAF_TILE_M;
-    const int row_jump = (int)((Wq - OW) * GRAF_TILE_M);
-    const int image_jump = (int)((sh * sw * Hq - OH) * Wq * GRAF_TILE_M);
-    const int P = (int)(N * OH * OW);
-    int ow = 0, oh = 0;
-    for (int p = 0; p < P; ++p) {
-        realv a[TMV];
-        _Pragma("unroll") for (int t = 0; t < TMV; ++t) a[t] = CONV_VLOAD(t, a_ptr);
-        _Pragma("unroll") for (int j = 0; j < TN; ++j) {
-            const realv b = (realv)(b_ptr[offs[j]]);
-            _Pragma("unroll") for (int t = 0; t < TMV; ++t) acc[t][j] = fma(a[t], b, acc[t][j]);
+    __global const real *a_ptr = cols + cols_off + (ulong)kb * N * OHW * GRAF_TILE_M;
+    __global const real *dyn = dy + dy_off;
+    for (uint n = 0; n < N; ++n, dyn += (ulong)Cout * OHW) {
+        __global const real *px[TN];
+        _Pragma("unroll") for (int j = 0; j < TN; ++j) px[j] = dyn + boff[j];
+        for (int r = 0; r < (int)OHW; ++r) {
+            realv a[TMV];
+            _Pragma("unroll") for (int t = 0; t < TMV; ++t) a[t] = CONV_VLOAD(t, a_ptr);
+            a_ptr += GRAF_TILE_M;
+            ACC_STEP(acc, a, px, r);
         }
-        b_ptr += Cout;
-        int delta = step;
-        if (++ow == (int)OW) {
-            ow = 0;
-            delta += row_jump;
-            if (++oh == (int)OH) {
-                oh = 0;
-                delta += image_jump;
-            }
-        }
-        a_ptr += delta;
     }
+    const uint k0 = kb * GRAF_TILE_M;
     _Pragma("unroll") for (int j = 0; j < TN; ++j) {
-        const uint co = min(co0 + j, Cout - 1); /* clamped: rewrites the last one, same value */
-        __global real *out = dw + dw_off + (ulong)co * Cin * taps + tap;
+        if (co0 + j >= Cout) continue; /* clamped channels: computed, not stored */
+        __global real *out = dw + dw_off + (ulong)(co0 + j) * K + k0;
         _Pragma("unroll") for (int t = 0; t < TMV; ++t) {
-            real v[CONV_VW];
-            CONV_VSTORE(acc[t][j], 0, v);
-            for (int l = 0; l < CONV_VW; ++l) {
-                const uint ci = cb * GRAF_TILE_M + t * CONV_VW + l;
-                if (ci < Cin) out[ci * taps] = v[l];
+            const uint kt = k0 + t * CONV_VW;
+            if (kt + CONV_VW <= K) {
+                CONV_VSTORE(acc[t][j], 0, out + t * CONV_VW);
+            } else if (kt < K) {
+                real v[CONV_VW];
+                CONV_VSTORE(acc[t][j], 0, v);
+                for (uint l = 0; l < K - kt; ++l) out[t * CONV_VW + l] = v[l];
             }
         }
     }

@@ -6,36 +6,64 @@ OH, OW], OH = (H + 2*ph - KH) // sh + 1; zero padding, no dilation or groups.
 Each op packs its operands into a workspace first (zero-padded copies of the
 activations, weight panels; see kernels/conv.cl for which op uses which) and
 then runs one register-tiled kernel; ``workspace_elements`` says how big the
-workspace must be, and a wrapper allocates one when none is passed (pass one
-to avoid an allocation, and its first-touch page faults, per call).
+workspace must be; a call that passes none uses a scratch array kept per
+thread and queue (see _scratch_workspace), grown as needed. Outputs that are
+not passed come from the input's allocator (pyopencl's convention).
 ``tile=(tile_m, tile_n, wg_x)`` overrides the compile-time tiling
 (benchmarks); None takes the defaults (``default_tile``), which is what
 host/src/ops/conv.c uses too: both sides compute the same geometry.
 """
+import threading
 from dataclasses import dataclass
 
 import numpy as np
+import pyopencl as cl
 import pyopencl.array as cla
 
 from .options import BuildOptions
-from .program import buffer_and_offset, get_kernel, kernel_dir, round_up
+from .program import buffer_and_offset, get_program, kernel_dir, round_up
 
 PACK_WG = 64  # local size of the packing kernels (as host/src/ops/conv.c)
 TILE_WG = 16  # local size (along dim 1) of the register-tile packing kernels
 DEFAULT_WG_X = 4
+COLS_WG = 16  # local size (dim 0) of conv2d_pack_cols
 MAX_INDEX = 2**32 - 1  # the kernels index with 32-bit unsigned integers
 
 _kernels = {}
 
 
+class _TypedKernel:
+    """A cl.Kernel of conv.cl whose scalar argument types are declared
+    (set_scalar_arg_dtypes) on its first launch, from the numpy types the
+    wrappers pass (np.uint32 / np.uint64; buffers and None: no type).
+    Measured with pyopencl 2026.1: an undeclared numpy scalar costs ~13 us
+    in set_arg, so a 14-argument launch took ~120-180 us of host time, the
+    declared one ~4 us; the packing + compute launches of a small layer
+    were dominated by it. Own kernel objects (not program.get_kernel's
+    shared ones), so no other caller sees the declared types."""
+
+    __slots__ = ("kernel", "typed")
+
+    def __init__(self, kernel):
+        self.kernel, self.typed = kernel, False
+
+    def __call__(self, queue, global_size, local_size, *args):
+        if not self.typed:
+            self.kernel.set_scalar_arg_dtypes(
+                [type(a) if isinstance(a, np.generic) else None for a in args])
+            self.typed = True
+        return self.kernel(queue, global_size, local_size, *args)
+
+
 def _get_kernel(context, name, options):
-    """program.get_kernel, memoised per (context, kernel folder, name, options):
-    get_kernel re-reads and re-scans the source on every call (about 1 ms for
-    conv.cl), which would dominate small layers."""
+    """A _TypedKernel, memoised per (context, kernel folder, name, options):
+    program.get_kernel re-reads and re-scans the source on every call (about
+    1 ms for conv.cl), which would dominate small layers."""
     key = (context.int_ptr, kernel_dir(), name, options)
     k = _kernels.get(key)
     if k is None:
-        k = _kernels[key] = get_kernel(context, "conv", name, options)
+        prog = get_program(context, "conv", options)
+        k = _kernels[key] = _TypedKernel(cl.Kernel(prog, name))
     return k
 
 
@@ -82,11 +110,6 @@ class Geometry:
     tile_n: int
     wg_x: int
     vw: int  # vector width of the dtype
-
-    @property
-    def dw_cin(self):
-        """The weight gradient runs with lanes over Cin (else over Cout)."""
-        return self.Cin >= self.vw
 
     @property
     def dx_rows(self):
@@ -140,14 +163,10 @@ class Geometry:
     def cin_padded(self):
         return self.cin_blocks * self.tile_m
 
-    # weight gradient, lanes over Cin: phase-split blocked input
+    # weight gradient: patch-matrix columns, k = (ci, kh, kw) padded to tile_m
     @property
-    def Hq(self):
-        return -(-self.Hp // self.sh)
-
-    @property
-    def Wq(self):
-        return -(-self.Wp // self.sw)
+    def Kp(self):
+        return -(-(self.Cin * self.KH * self.KW) // self.tile_m) * self.tile_m
 
     def parts(self, op):
         """Element counts of the workspace parts, in order."""
@@ -160,12 +179,8 @@ class Geometry:
                 return (self.N * self.Cout * self.OHp * self.OWq, 0)
             return (self.N * self.OHp * self.OWp * self.Cout,
                     self.cin_blocks * self.KH * self.KW * self.Cout * t)
-        if op == "backward_weight":
-            if self.dw_cin:  # x phase-split in channel blocks, dy unpadded
-                return (self.cin_blocks * self.N * self.sh * self.sw * self.Hq * self.Wq * t,
-                        self.N * self.OH * self.OW * self.Cout)
-            return (self.N * self.Hp * self.Wp * self.Cin,
-                    self.N * self.OH * self.OW * self.cout_blocks * t)
+        if op == "backward_weight":  # the patch matrix [Kp / tile_m][P][tile_m]; dy as it is
+            return (self.N * self.OH * self.OW * self.Kp, 0)
         raise ValueError(f"conv2d: unknown op '{op}'")
 
     def options(self, dtype):
@@ -173,16 +188,6 @@ class Geometry:
 
 
 OPS = ("forward", "backward_input", "backward_weight")
-
-
-def row_tile(ncol, tn):
-    """Of tn, tn-1, tn-2 (>= 1), the one that wastes fewest pixels when rows
-    of ncol are cut into blocks (ties: the larger). As host/src/ops/conv.c."""
-    best = tn
-    for t in range(tn, max(tn - 3, 0), -1):
-        if -(-ncol // t) * t - ncol < -(-ncol // best) * best - ncol:
-            best = t
-    return best
 
 
 def geometry(x_shape, w_shape, stride=1, padding=0, dtype=np.float32, tile=None, op="forward"):
@@ -210,15 +215,13 @@ def geometry(x_shape, w_shape, stride=1, padding=0, dtype=np.float32, tile=None,
         raise ValueError(f"conv2d: kernel {KH}x{KW} larger than the padded input "
                          f"{H + 2 * ph}x{W + 2 * pw}")
     vw = vector_width(dtype)
-    lanes = Cin if op == "backward_input" or (op == "backward_weight" and Cin >= vw) else Cout
+    lanes = {"forward": Cout, "backward_input": Cin, "backward_weight": Cin * KH * KW}[op]
     if tile is None:
         tm, tn, wg = default_tile(dtype, lanes)
         if op == "forward" and Cin * KH * KW < 128 and tm > 2 * vw:
             tm, tn = 2 * vw, 8  # a short reduction: more, smaller tiles (measured on 3->128)
         if op == "backward_input" and Cin < vw:  # rows mode: 4 rows x min(Cin, 8) channels
             tm, tn = 4 * vw, min(Cin, 8)
-        elif op == "backward_input":  # tiles of one phase row: waste no pixels if possible
-            tn = row_tile(-(-W // sw), tn)
     else:
         tm, tn, wg = tile
     if tm < vw or tm % vw or tm > 64 or not 1 <= tn <= 64 or not 1 <= wg <= 1024:
@@ -253,10 +256,34 @@ def _dtype(x):
     return x.dtype
 
 
+_scratch = threading.local()  # per thread: {queue.int_ptr: (queue, array)}
+
+
+def _scratch_workspace(queue, need, dtype):
+    """The workspace of a call that passed none: one array per (thread,
+    in-order queue), grown to the largest need and reused. Safe because
+    every op enqueues its packing and compute kernels on this queue, which
+    runs them in order, and no two threads share the array; it saves an
+    allocation and its first-touch page faults per call (~0.1-0.3 ms at
+    GRAF's layers, measured). Out-of-order queues get a fresh array."""
+    if queue.properties & cl.command_queue_properties.OUT_OF_ORDER_EXEC_MODE_ENABLE:
+        return cla.empty(queue, (need,), dtype)
+    table = getattr(_scratch, "table", None)
+    if table is None:
+        table = _scratch.table = {}
+    key = (queue.int_ptr, np.dtype(dtype).str)
+    entry = table.get(key)
+    if entry is None or entry[1].size < need:
+        if entry is None and len(table) >= 4:  # holds its queue alive: keep few
+            table.clear()
+        entry = table[key] = (queue, cla.empty(queue, (need,), dtype))
+    return entry[1]
+
+
 def _workspace(queue, g, op, dtype, workspace):
     need = sum(g.parts(op))
     if workspace is None:
-        return cla.empty(queue, (max(need, 1),), dtype)
+        return _scratch_workspace(queue, max(need, 1), dtype)
     if workspace.dtype != dtype:
         raise TypeError(f"conv2d: 'workspace' is {workspace.dtype}, expected {dtype}")
     if workspace.size < need:
@@ -316,7 +343,7 @@ def conv2d_forward(x, weight, bias=None, stride=1, padding=0, out=None, workspac
     if bias is not None:
         _check(bias, "bias", (g.Cout,), dtype)
     if out is None:
-        out = cla.empty(x.queue, (g.N, g.Cout, g.OH, g.OW), dtype)
+        out = cla.empty(x.queue, (g.N, g.Cout, g.OH, g.OW), dtype, allocator=x.allocator)
     _check(out, "y", (g.N, g.Cout, g.OH, g.OW), dtype)
     q, opts = x.queue, g.options(dtype)
     ws = _workspace(q, g, "forward", dtype, workspace)
@@ -343,7 +370,7 @@ def conv2d_backward_input(dy, weight, x_shape, stride=1, padding=0, out=None, wo
     _check(weight, "weight", (g.Cout, g.Cin, g.KH, g.KW), dtype)
     _check(dy, "dy", (g.N, g.Cout, g.OH, g.OW), dtype)
     if out is None:
-        out = cla.empty(dy.queue, (g.N, g.Cin, g.H, g.W), dtype)
+        out = cla.empty(dy.queue, (g.N, g.Cin, g.H, g.W), dtype, allocator=dy.allocator)
     _check(out, "dx", (g.N, g.Cin, g.H, g.W), dtype)
     q, opts = dy.queue, g.options(dtype)
     ws = _workspace(q, g, "backward_input", dtype, workspace)
@@ -366,13 +393,12 @@ def conv2d_backward_input(dy, weight, x_shape, stride=1, padding=0, out=None, wo
                g.PT, g.PL, g.N, dyp)
     _pack_weight(q, opts, "conv2d_pack_weight_backward_input", weight, g, g.cin_padded, g.Cout,
                  wd)
-    nbw = -(-(-(-g.W // g.sw)) // g.tile_n)
-    hc = -(-g.H // g.sh)
-    total = g.sh * g.sw * g.N * hc * nbw
+    hc, wc = -(-g.H // g.sh), -(-g.W // g.sw)
+    nqb = -(-(g.N * hc * wc) // g.tile_n)  # tiles of tile_n pixels per phase class
     k = _get_kernel(q.context, "conv2d_backward_input", opts)
-    k(q, (round_up(total, g.wg_x), g.cin_blocks), (g.wg_x, 1),
+    k(q, (round_up(g.sh * g.sw * nqb, g.wg_x), g.cin_blocks), (g.wg_x, 1),
       *_u(g.N, g.Cin, g.H, g.W, g.Cout, g.OHp, g.OWp, g.KH, g.KW, g.sh, g.sw, g.ph, g.pw,
-          g.PT, g.PL, hc, nbw),
+          g.PT, g.PL, hc, wc, nqb),
       *dyp, *wd, *buffer_and_offset(out, "dx"))
     return out
 
@@ -385,38 +411,22 @@ def conv2d_backward_weight(x, dy, w_shape, stride=1, padding=0, out=None, bias_o
     g = geometry(x.shape, w_shape, stride, padding, dtype, tile, "backward_weight")
     _check(dy, "dy", (g.N, g.Cout, g.OH, g.OW), dtype)
     if out is None:
-        out = cla.empty(x.queue, (g.Cout, g.Cin, g.KH, g.KW), dtype)
+        out = cla.empty(x.queue, (g.Cout, g.Cin, g.KH, g.KW), dtype, allocator=x.allocator)
     _check(out, "dw", (g.Cout, g.Cin, g.KH, g.KW), dtype)
     if bias_out is not None:
         _check(bias_out, "db", (g.Cout,), dtype)
     q, opts = x.queue, g.options(dtype)
     ws = _workspace(q, g, "backward_weight", dtype, workspace)
-    xp, dyt = _parts(ws, g, "backward_weight")
+    cols, _ = _parts(ws, g, "backward_weight")
     taps = g.KH * g.KW
-    if g.dw_cin:
-        chunks = g.cin_blocks * g.N * g.sh * g.sw * g.Hq * g.Wq
-        kp = _get_kernel(q.context, "conv2d_pack_blocked", opts)
-        kp(q, (round_up(chunks, PACK_WG),), (PACK_WG,),
-           *_u(chunks, g.N, g.Cin, g.H, g.W, g.sh, g.sw, g.Hq, g.Wq, g.ph, g.pw),
-           *buffer_and_offset(x, "x"), *xp)
-        _pack_nhwc(q, opts, buffer_and_offset(dy, "dy"), g.Cout, g.OH, g.OW, g.OH, g.OW, g.Cout,
-                   0, 0, g.N, dyt)
-        items = taps * -(-g.Cout // g.tile_n)  # (tap, block of tile_n output channels)
-        k = _get_kernel(q.context, "conv2d_backward_weight_cin", opts)
-        k(q, (round_up(items, g.wg_x), g.cin_blocks), (g.wg_x, 1),
-          *_u(g.N, g.Cin, g.Hq, g.Wq, g.Cout, g.OH, g.OW, g.KH, g.KW, g.sh, g.sw),
-          *xp, *dyt, *buffer_and_offset(out, "dw"))
-    else:
-        _pack_nhwc(q, opts, buffer_and_offset(x, "x"), g.Cin, g.H, g.W, g.Hp, g.Wp, g.Cin, g.ph,
-                   g.pw, g.N, xp)
-        coutp = g.cout_blocks * g.tile_m
-        _pack_nhwc(q, opts, buffer_and_offset(dy, "dy"), g.Cout, g.OH, g.OW, g.OH, g.OW, coutp,
-                   0, 0, g.N, dyt)
-        items = -(-(taps * g.Cin) // g.tile_n)  # blocks of tile_n consecutive k
-        k = _get_kernel(q.context, "conv2d_backward_weight", opts)
-        k(q, (round_up(items, g.wg_x), g.cout_blocks), (g.wg_x, 1),
-          *_u(g.N, g.Cin, g.Hp, g.Wp, g.Cout, coutp, g.OH, g.OW, g.KH, g.KW, g.sh, g.sw),
-          *xp, *dyt, *buffer_and_offset(out, "dw"))
+    kp = _get_kernel(q.context, "conv2d_pack_cols", opts)
+    kp(q, (round_up(-(-g.Kp // taps), COLS_WG), g.N * g.OH), (COLS_WG, 1),
+       *_u(g.N, g.Cin, g.H, g.W, g.OH, g.OW, g.KH, g.KW, g.sh, g.sw, g.ph, g.pw, g.Kp),
+       *buffer_and_offset(x, "x"), *cols)
+    k = _get_kernel(q.context, "conv2d_backward_weight", opts)
+    k(q, (round_up(-(-g.Cout // g.tile_n), g.wg_x), g.Kp // g.tile_m), (g.wg_x, 1),
+      *_u(g.N, g.Cout, g.OH * g.OW, g.Cin * taps, g.Kp), *cols, *buffer_and_offset(dy, "dy"),
+      *buffer_and_offset(out, "dw"))
     if bias_out is not None:
         kb = _get_kernel(q.context, "conv2d_backward_bias", opts)
         kb(q, (round_up(g.Cout, PACK_WG),), (PACK_WG,), *_u(g.N, g.Cout, g.OH * g.OW),

@@ -124,6 +124,28 @@ def test_conv_without_bias(oracle):
     check_all(oracle, 2, 3, 8, 7, 5, 4, 4, 2, 1, np.float32, bias=False)
 
 
+# Shapes aimed at the tiling of the two deep-layer kernels.
+# conv2d_backward_input (Cin >= 16): tiles of tile_n pixels of one stride
+# phase class run across rows and images; classes with fewer rows or columns
+# than others (H, W not multiples of the stride) and empty classes (H or W
+# below the stride). conv2d_backward_weight: the patch matrix's 4x4 fast path
+# next to the border path, padding columns (Cin*KH*KW not a multiple of the
+# tile), a single output pixel, and Cout not a multiple of tile_n.
+TILING = [
+    (3, 16, 7, 5, 9, 4, 4, 3, 1),       # phase rows of 2-3 pixels, uneven classes
+    (3, 16, 1, 2, 5, 3, 3, 2, 1),       # H = 1 < stride: half the classes empty
+    (5, 17, 5, 6, 3, 4, 4, 2, 1),       # 17*16 = 272 columns: 48 padding columns
+    (2, 33, 4, 4, 7, 4, 4, 1, 0),       # one output pixel per image
+    (1, 16, 9, 11, 13, 4, 4, (2, 3), (0, 2)),
+]
+
+
+@pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
+@pytest.mark.parametrize("shape", TILING, ids=lambda s: "x".join(map(str, s[:7])) + f"-s{s[7]}-p{s[8]}")
+def test_conv_tiles_across_rows_and_patch_columns(oracle, shape, dtype):
+    check_all(oracle, *shape, dtype=dtype)
+
+
 # The 32x32 discriminator (graf/models/discriminator.py) at full channel
 # counts, and the first layer of the 64x64 one; batch 2.
 GRAF = [
@@ -212,9 +234,16 @@ def test_conv_workspace_sizes_match_the_c_library(queue):
     # top pad plus one ((16-1+1)//2+1 = 9): [16][10][10][256]; panel [128/32*32][4][4][256].
     assert conv.workspace_elements("backward_input", (16, 128, 16, 16), (256, 128, 4, 4), 2, 1) == \
         16 * 10 * 10 * 256 + 128 * 16 * 256
-    # backward weight: packed input plus dy as [16*8*8][256].
+    # backward weight: the patch matrix, 16*8*8 output pixels x 128*4*4 columns
+    # (a multiple of the 64-lane tile: no padding columns); dy is read as it is.
     assert conv.workspace_elements("backward_weight", (16, 128, 16, 16), (256, 128, 4, 4), 2, 1) == \
-        16 * 18 * 18 * 128 + 16 * 64 * 256
+        16 * 8 * 8 * 128 * 16
+    # 3 -> 128: 48 columns, one tile of 48 lanes.
+    assert conv.workspace_elements("backward_weight", (16, 3, 32, 32), (128, 3, 4, 4), 2, 1) == \
+        16 * 16 * 16 * 48
+    # 5 input channels of 3x3 taps: 45 columns padded to the 48-lane tile.
+    assert conv.workspace_elements("backward_weight", (2, 5, 9, 9), (7, 5, 3, 3), 1, 0) == \
+        2 * 7 * 7 * 48
 
 
 def test_conv_wrapper_rejects_bad_arguments(queue):

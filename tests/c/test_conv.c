@@ -1,8 +1,9 @@
 /* test_conv.c — the C wrappers of the discriminator's layer kernels (conv,
  * instance norm, spectral norm) against plain double-precision C, with every
- * tensor and the workspace at a non-zero offset, both weight-gradient
- * variants (lanes over Cout for Cin < 16, over Cin otherwise), the workspace
- * query, and the argument checks. (The thorough float64-torch comparisons are
+ * tensor and the workspace at a non-zero offset, both input-gradient
+ * variants (lanes over row pixels for Cin < 16, over Cin otherwise), the
+ * weight gradient's patch matrix with and without padding columns, the
+ * workspace query, and the argument checks. (The thorough float64-torch comparisons are
  * tests/test_conv.py, test_norm.py, test_spectral_norm.py.) */
 #include "check.h"
 
@@ -304,8 +305,10 @@ int main(void)
     graf_context *ctx = test_context_or_skip();
     g_cl = graf_context_cl_context(ctx);
     g_q = graf_context_queue(ctx);
-    /* dw lanes over Cout (Cin < 16) with bias; over Cin (Cin >= 16) with 32
-     * and 64 lanes; GRAF's k4 s2 p1 and k4 s1 p0. */
+    /* dx rows mode (Cin < 16) with bias; lanes over Cin with 32 and 64
+     * lanes; dw with 27, 320, 1120 and 1024 patch columns (padded to 32,
+     * 384, 1152 and 1024);
+     * GRAF's k4 s2 p1 and k4 s1 p0. */
     conv_case(ctx, (shape){2, 3, 9, 7, 5, 3, 3, 2, 1}, 1);
     conv_case(ctx, (shape){2, 20, 6, 5, 17, 4, 4, 1, 2}, 0);
     conv_case(ctx, (shape){1, 70, 8, 8, 64, 4, 4, 2, 1}, 1);

@@ -19,8 +19,9 @@ extern "C" {
  * torch.nn.functional.conv2d, torch.nn.grad.conv2d_input / conv2d_weight.
  *
  * Each op first packs its operands into the caller's workspace (zero-padded
- * channel-last copies of the activations and weight panels; see kernels/conv.cl),
- * then runs one register-tiled kernel. Sums are sequential per output element
+ * channel-last copies of the activations and weight panels, or for the
+ * weight gradient the patch matrix of x; see kernels/conv.cl), then runs one
+ * register-tiled kernel. Sums are sequential per output element
  * inside one work-item: deterministic, no atomics. The workspace is a dense
  * 1-D tensor of the op's dtype with at least graf_conv2d_workspace_elements()
  * elements; it may be shared between calls that do not overlap on the queue.
@@ -31,19 +32,17 @@ typedef struct graf_conv2d_params {
     unsigned stride_h, stride_w; /* >= 1 */
     unsigned pad_h, pad_w;       /* zeros added before and after each spatial dim */
     /* Compile-time tiling (GRAF_TILE_M/N, GRAF_WG_X); 0 takes the default.
-     * tile_m: channels per work-item (the vector lanes: Cout for the forward
-     * and weight gradient, Cin for the input gradient), a multiple of the
-     * vector width VW (16 for float32, 8 for float64), at most 64; tile_n:
-     * pixels (for the weight gradient: channels of one tap) per work-item,
-     * 1..64; wg_x: work-group size, 1..1024. Defaults: tile_m = VW * min(4,
-     * ceil(lanes / VW)), tile_n = 8, 8, 6, 5 for 1..4 vectors (for the input
-     * gradient the one of tile_n, tile_n-1, tile_n-2 that best divides a row;
-     * for a forward with Cin*KH*KW < 128 at most 2 vectors x 8 pixels),
-     * wg_x = 4. Few input channels (Cin < VW) switch two ops to other lane
-     * choices: the weight gradient to lanes over Cout, the input gradient to
-     * lanes over VW pixels of an input row, with tile_m/VW rows and tile_n
-     * input channels per work-item (defaults 4 and min(Cin, 8)). Each
-     * distinct tiling is one more program build. */
+     * tile_m: vector lanes per work-item (Cout for the forward, Cin for the
+     * input gradient, weight columns k = (ci, kh, kw) for the weight
+     * gradient), a multiple of the vector width VW (16 for float32, 8 for
+     * float64), at most 64; tile_n: pixels (for the weight gradient: output
+     * channels) per work-item, 1..64; wg_x: work-group size, 1..1024.
+     * Defaults: tile_m = VW * min(4, ceil(lanes / VW)), tile_n = 8, 8, 6, 5
+     * for 1..4 vectors (for a forward with Cin*KH*KW < 128 at most 2 vectors
+     * x 8 pixels), wg_x = 4. Few input channels (Cin < VW) switch the input
+     * gradient to lanes over VW pixels of an input row, with tile_m/VW rows
+     * and tile_n input channels per work-item (defaults 4 and min(Cin, 8)).
+     * Each distinct tiling is one more program build. */
     unsigned tile_m, tile_n, wg_x;
 } graf_conv2d_params;
 

@@ -2,6 +2,7 @@
 #include "../internal.h"
 
 #define CONV_PACK_WG 64u      /* local size of the packing and bias kernels */
+#define CONV_COLS_WG 16u      /* local size (dim 0) of conv2d_pack_cols */
 #define CONV_TILE_WG 16u      /* local size (dim 1) of the register-tile packing kernel */
 #define CONV_DEFAULT_WG_X 4u
 #define CONV_MAX_INDEX 0xffffffffull /* the kernels index with 32-bit uint */
@@ -10,10 +11,9 @@ typedef struct geom {
     size_t N, Cin, H, W, Cout, KH, KW, sh, sw, ph, pw, OH, OW;
     unsigned tm, tn, wg;
     size_t Hp, Wp, PT, PL, OHp, OWp, cob, cib; /* derived, see make_geom */
-    int dw_cin;  /* the weight gradient runs with lanes over Cin (Cin >= VW) */
     int dx_rows; /* the input gradient runs with lanes over row pixels (Cin < VW) */
     size_t col_blocks, OWq; /* rows mode: VW-column blocks per phase row, padded dy width */
-    size_t Hq, Wq;          /* dw_cin: rows and columns of one stride phase of the padded x */
+    size_t Kp;              /* weight gradient: patch-matrix columns, Cin*KH*KW padded to tm */
 } geom;
 
 graf_conv2d_params graf_conv2d_params_make(unsigned stride, unsigned pad)
@@ -56,20 +56,17 @@ static int parts(const geom *g, graf_conv2d_op op, size_t out[2])
             ok = product(&out[0], g->N, g->OHp, g->OWp, g->Cout) &&
                  product(&out[1], g->cib * g->tm, g->KH, g->KW, g->Cout);
         break;
-    default:
-        if (g->dw_cin) /* x phase-split in channel blocks, dy unpadded */
-            ok = product(&out[0], g->cib * g->N, g->sh * g->sw, g->Hq * g->Wq, g->tm) &&
-                 product(&out[1], g->N, g->OH, g->OW, g->Cout);
-        else
-            ok = product(&out[0], g->N, g->Hp, g->Wp, g->Cin) &&
-                 product(&out[1], g->N, g->OH, g->OW, g->cob * g->tm);
+    default: /* the patch matrix [Kp / tm][P][tm]; dy is read as it is */
+        ok = product(&out[0], g->N, g->OH, g->OW, g->Kp);
+        out[1] = 0;
         break;
     }
     return ok && out[0] <= CONV_MAX_INDEX - out[1];
 }
 
 /* Default tiling for an op whose lanes run over `lanes` channels (Cout for
- * the forward and weight gradient, Cin for the input gradient): up to 4
+ * the forward, Cin for the input gradient, Cin*KH*KW weight columns for the
+ * weight gradient): up to 4
  * vectors of channels, no more than needed, and as many pixels as keep the
  * accumulators in registers (20 at 64 x 5 for float32). pygraf_cl/conv.py
  * default_tile is the same rule. */
@@ -81,16 +78,6 @@ static void default_tile(graf_dtype dtype, size_t lanes, unsigned *tm, unsigned 
     if (vectors > 4) vectors = 4;
     *tm = vw * (unsigned)vectors;
     *tn = pixels[vectors - 1];
-}
-
-/* Of tn, tn-1, tn-2 (>= 1), the one that wastes fewest pixels when rows of
- * ncol are cut into blocks (ties: the larger); pygraf_cl/conv.py row_tile. */
-static unsigned row_tile(size_t ncol, unsigned tn)
-{
-    unsigned best = tn;
-    for (unsigned t = tn; t >= 1 && t + 3 > tn; --t)
-        if (cdiv(ncol, t) * t - ncol < cdiv(ncol, best) * best - ncol) best = t;
-    return best;
 }
 
 static graf_status make_geom(graf_context *ctx, const char *op, graf_conv2d_op which,
@@ -128,11 +115,12 @@ static graf_status make_geom(graf_context *ctx, const char *op, graf_conv2d_op w
     g->OW = (g->W + 2 * g->pw - g->KW) / g->sw + 1;
 
     unsigned vw = vector_width(dtype), dtm, dtn;
-    g->dw_cin = g->Cin >= vw;
     g->dx_rows = g->Cin < vw;
-    int cin_lanes = which == GRAF_CONV2D_BACKWARD_INPUT ||
-                    (which == GRAF_CONV2D_BACKWARD_WEIGHT && g->dw_cin);
-    default_tile(dtype, cin_lanes ? g->Cin : g->Cout, &dtm, &dtn);
+    default_tile(dtype,
+                 which == GRAF_CONV2D_FORWARD          ? g->Cout
+                 : which == GRAF_CONV2D_BACKWARD_INPUT ? g->Cin
+                                                       : g->Cin * g->KH * g->KW,
+                 &dtm, &dtn);
     if (which == GRAF_CONV2D_FORWARD && g->Cin * g->KH * g->KW < 128 && dtm > 2 * vw) {
         dtm = 2 * vw; /* a short reduction: more, smaller tiles (measured on 3->128) */
         dtn = 8;
@@ -140,8 +128,6 @@ static graf_status make_geom(graf_context *ctx, const char *op, graf_conv2d_op w
     if (which == GRAF_CONV2D_BACKWARD_INPUT && g->dx_rows) { /* 4 rows x min(Cin, 8) channels */
         dtm = 4 * vw;
         dtn = g->Cin < 8 ? (unsigned)g->Cin : 8;
-    } else if (which == GRAF_CONV2D_BACKWARD_INPUT) {
-        dtn = row_tile(cdiv(g->W, g->sw), dtn); /* tiles of one phase row */
     }
     g->tm = p->tile_m ? p->tile_m : dtm;
     g->tn = p->tile_n ? p->tile_n : dtn;
@@ -165,8 +151,7 @@ static graf_status make_geom(graf_context *ctx, const char *op, graf_conv2d_op w
     g->cob = cdiv(g->Cout, g->tm);
     g->cib = cdiv(g->Cin, g->tm);
     g->col_blocks = cdiv(cdiv(g->W, g->sw), vw);
-    g->Hq = cdiv(g->Hp, g->sh);
-    g->Wq = cdiv(g->Wp, g->sw);
+    g->Kp = cdiv(g->Cin * g->KH * g->KW, g->tm) * g->tm;
     g->OWq = g->PL + (g->sw - 1 + g->pw) / g->sw + g->col_blocks * vw;
 
     size_t tmp[2], outn;
@@ -442,9 +427,9 @@ graf_status graf_conv2d_backward_input(graf_context *ctx, const graf_tensor *dy,
     if ((st = pack_weight(ctx, &o, "conv2d_pack_weight_backward_input", weight, &g, g.cib * g.tm,
                           g.Cout, workspace->buffer, base + p[0])))
         return st;
-    /* Work-items: (phase class, n, row of the class, block of tile_n pixels). */
-    size_t nbw = cdiv(cdiv(g.W, g.sw), g.tn), hc = cdiv(g.H, g.sh);
-    size_t items = g.sh * g.sw * g.N * hc * nbw;
+    /* Work-items: (phase class, tile of tile_n pixels of the class in (n, row, column) order). */
+    size_t hc = cdiv(g.H, g.sh), wc = cdiv(g.W, g.sw), nqb = cdiv(g.N * hc * wc, g.tn);
+    size_t items = g.sh * g.sw * nqb;
     if (items > CONV_MAX_INDEX)
         return graf_fail(ctx, GRAF_ERROR_SIZE_OVERFLOW, "%s: too many work-items", op);
     args a;
@@ -452,7 +437,7 @@ graf_status graf_conv2d_backward_input(graf_context *ctx, const graf_tensor *dy,
     arg_u(&a, g.N), arg_u(&a, g.Cin), arg_u(&a, g.H), arg_u(&a, g.W), arg_u(&a, g.Cout);
     arg_u(&a, g.OHp), arg_u(&a, g.OWp), arg_u(&a, g.KH), arg_u(&a, g.KW), arg_u(&a, g.sh);
     arg_u(&a, g.sw), arg_u(&a, g.ph), arg_u(&a, g.pw), arg_u(&a, g.PT), arg_u(&a, g.PL);
-    arg_u(&a, hc), arg_u(&a, nbw);
+    arg_u(&a, hc), arg_u(&a, wc), arg_u(&a, nqb);
     arg_mem(&a, workspace->buffer, base), arg_mem(&a, workspace->buffer, base + p[0]);
     arg_t(&a, dx);
     return launch(&a, items, g.cib, g.wg, ev);
@@ -481,40 +466,18 @@ graf_status graf_conv2d_backward_weight(graf_context *ctx, const graf_tensor *x,
 
     graf_build_options o = options_for(dt, &g);
     cl_ulong base = graf_tensor_elem_offset(workspace);
-    size_t taps = g.KH * g.KW, items, blocks;
-    args a;
-    if (g.dw_cin) { /* lanes over Cin: x phase-split in channel blocks, dy [P][Cout] */
-        args pk;
-        size_t chunks = g.cib * g.N * g.sh * g.sw * g.Hq * g.Wq;
-        if (begin(ctx, &o, "conv2d_pack_blocked", &pk)) return pk.st;
-        arg_u(&pk, chunks), arg_u(&pk, g.N), arg_u(&pk, g.Cin), arg_u(&pk, g.H), arg_u(&pk, g.W);
-        arg_u(&pk, g.sh), arg_u(&pk, g.sw), arg_u(&pk, g.Hq), arg_u(&pk, g.Wq), arg_u(&pk, g.ph);
-        arg_u(&pk, g.pw), arg_t(&pk, x), arg_mem(&pk, workspace->buffer, base);
-        if ((st = launch(&pk, chunks, 1, CONV_PACK_WG, NULL)) ||
-            (st = pack_nhwc(ctx, &o, dy, g.N, g.Cout, g.OH, g.OW, g.OH, g.OW, g.Cout, 0, 0,
-                            workspace->buffer, base + p[0])))
-            return st;
-        if (begin(ctx, &o, "conv2d_backward_weight_cin", &a)) return a.st;
-        arg_u(&a, g.N), arg_u(&a, g.Cin), arg_u(&a, g.Hq), arg_u(&a, g.Wq);
-        arg_u(&a, g.Cout), arg_u(&a, g.OH), arg_u(&a, g.OW), arg_u(&a, g.KH), arg_u(&a, g.KW);
-        items = taps * cdiv(g.Cout, g.tn); /* (tap, block of tile_n output channels) */
-        blocks = g.cib;
-    } else { /* lanes over Cout: x [..][Cin], dy [P][cob*tm] */
-        size_t coutp = g.cob * g.tm;
-        if ((st = pack_nhwc(ctx, &o, x, g.N, g.Cin, g.H, g.W, g.Hp, g.Wp, g.Cin, g.ph, g.pw,
-                            workspace->buffer, base)) ||
-            (st = pack_nhwc(ctx, &o, dy, g.N, g.Cout, g.OH, g.OW, g.OH, g.OW, coutp, 0, 0,
-                            workspace->buffer, base + p[0])))
-            return st;
-        if (begin(ctx, &o, "conv2d_backward_weight", &a)) return a.st;
-        arg_u(&a, g.N), arg_u(&a, g.Cin), arg_u(&a, g.Hp), arg_u(&a, g.Wp), arg_u(&a, g.Cout);
-        arg_u(&a, coutp), arg_u(&a, g.OH), arg_u(&a, g.OW), arg_u(&a, g.KH), arg_u(&a, g.KW);
-        items = cdiv(taps * g.Cin, g.tn); /* blocks of tile_n consecutive k */
-        blocks = g.cob;
-    }
-    arg_u(&a, g.sh), arg_u(&a, g.sw);
-    arg_mem(&a, workspace->buffer, base), arg_mem(&a, workspace->buffer, base + p[0]);
-    arg_t(&a, dw);
+    size_t taps = g.KH * g.KW, items = cdiv(g.Cout, g.tn), blocks = g.Kp / g.tm;
+    args pk, a;
+    if (begin(ctx, &o, "conv2d_pack_cols", &pk)) return pk.st;
+    arg_u(&pk, g.N), arg_u(&pk, g.Cin), arg_u(&pk, g.H), arg_u(&pk, g.W), arg_u(&pk, g.OH);
+    arg_u(&pk, g.OW), arg_u(&pk, g.KH), arg_u(&pk, g.KW), arg_u(&pk, g.sh), arg_u(&pk, g.sw);
+    arg_u(&pk, g.ph), arg_u(&pk, g.pw), arg_u(&pk, g.Kp);
+    arg_t(&pk, x), arg_mem(&pk, workspace->buffer, base);
+    if ((st = launch(&pk, cdiv(g.Kp, taps), g.N * g.OH, CONV_COLS_WG, NULL))) return st;
+    if (begin(ctx, &o, "conv2d_backward_weight", &a)) return a.st;
+    arg_u(&a, g.N), arg_u(&a, g.Cout), arg_u(&a, g.OH * g.OW), arg_u(&a, g.Cin * taps);
+    arg_u(&a, g.Kp);
+    arg_mem(&a, workspace->buffer, base), arg_t(&a, dy), arg_t(&a, dw);
     if (!db) return launch(&a, items, blocks, g.wg, ev);
     if ((st = launch(&a, items, blocks, g.wg, NULL))) return st;
     args b;
