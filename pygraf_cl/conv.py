@@ -21,7 +21,7 @@ import pyopencl as cl
 import pyopencl.array as cla
 
 from .options import BuildOptions
-from .program import buffer_and_offset, get_program, kernel_dir, round_up
+from .program import TypedKernel, buffer_and_offset, get_program, kernel_dir, round_up
 
 PACK_WG = 64  # local size of the packing kernels (as host/src/ops/conv.c)
 TILE_WG = 16  # local size (along dim 1) of the register-tile packing kernels
@@ -32,38 +32,15 @@ MAX_INDEX = 2**32 - 1  # the kernels index with 32-bit unsigned integers
 _kernels = {}
 
 
-class _TypedKernel:
-    """A cl.Kernel of conv.cl whose scalar argument types are declared
-    (set_scalar_arg_dtypes) on its first launch, from the numpy types the
-    wrappers pass (np.uint32 / np.uint64; buffers and None: no type).
-    Measured with pyopencl 2026.1: an undeclared numpy scalar costs ~13 us
-    in set_arg, so a 14-argument launch took ~120-180 us of host time, the
-    declared one ~4 us; the packing + compute launches of a small layer
-    were dominated by it. Own kernel objects (not program.get_kernel's
-    shared ones), so no other caller sees the declared types."""
-
-    __slots__ = ("kernel", "typed")
-
-    def __init__(self, kernel):
-        self.kernel, self.typed = kernel, False
-
-    def __call__(self, queue, global_size, local_size, *args):
-        if not self.typed:
-            self.kernel.set_scalar_arg_dtypes(
-                [type(a) if isinstance(a, np.generic) else None for a in args])
-            self.typed = True
-        return self.kernel(queue, global_size, local_size, *args)
-
-
 def _get_kernel(context, name, options):
-    """A _TypedKernel, memoised per (context, kernel folder, name, options):
+    """A program.TypedKernel, memoised per (context, kernel folder, name, options):
     program.get_kernel re-reads and re-scans the source on every call (about
     1 ms for conv.cl), which would dominate small layers."""
     key = (context.int_ptr, kernel_dir(), name, options)
     k = _kernels.get(key)
     if k is None:
         prog = get_program(context, "conv", options)
-        k = _kernels[key] = _TypedKernel(cl.Kernel(prog, name))
+        k = _kernels[key] = TypedKernel(cl.Kernel(prog, name))
     return k
 
 

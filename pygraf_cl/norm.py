@@ -20,8 +20,8 @@ _kernels = {}
 
 def _get_kernel(context, name, options):
     """program.get_kernel, memoised per (context, kernel folder, name, options):
-    get_kernel re-reads and re-scans the source on every call (about 1 ms for
-    norm.cl), which would dominate small layers."""
+    skips get_kernel's check that the source files are unchanged (~20 us a
+    call, against layers of well under a millisecond)."""
     key = (context.int_ptr, kernel_dir(), name, options)
     k = _kernels.get(key)
     if k is None:

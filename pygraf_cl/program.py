@@ -21,15 +21,20 @@ _INCLUDE = re.compile(r'^[ \t]*#include "([^"]{1,63})"')
 _override = threading.local()
 
 
+def _find_default_dir():
+    packaged = os.path.join(_HERE, "kernels")
+    return packaged if os.path.isdir(packaged) else os.path.join(os.path.dirname(_HERE), "kernels")
+
+
+# The kernels/ folder installed inside this package, else the source tree's
+# (fixed for the life of the process; looked up once: kernel_dir() runs on
+# every launch).
+_DEFAULT_DIR = _find_default_dir()
+
+
 def kernel_dir():
     """The folder kernel sources are read from."""
-    forced = getattr(_override, "path", None) or os.environ.get("GRAF_CL_KERNEL_DIR")
-    if forced:
-        return forced
-    packaged = os.path.join(_HERE, "kernels")
-    if os.path.isdir(packaged):
-        return packaged
-    return os.path.join(os.path.dirname(_HERE), "kernels")
+    return getattr(_override, "path", None) or os.environ.get("GRAF_CL_KERNEL_DIR") or _DEFAULT_DIR
 
 
 @contextlib.contextmanager
@@ -45,7 +50,7 @@ def kernel_dir_override(path):
 
 
 def _read(name):
-    for folder in dict.fromkeys([kernel_dir(), _default_dir()]):
+    for folder in dict.fromkeys([kernel_dir(), _DEFAULT_DIR]):
         path = os.path.join(folder, name)
         if os.path.exists(path):
             with open(path, "rb") as f:
@@ -53,16 +58,11 @@ def _read(name):
     raise FileNotFoundError(f"kernel source '{name}' not found in {kernel_dir()}")
 
 
-def _default_dir():
-    packaged = os.path.join(_HERE, "kernels")
-    return packaged if os.path.isdir(packaged) else os.path.join(os.path.dirname(_HERE), "kernels")
-
-
 def _signature(names):
     """(path, mtime, size) of the files a source was assembled from."""
     sig = []
     for name in names:
-        for folder in dict.fromkeys([kernel_dir(), _default_dir()]):
+        for folder in dict.fromkeys([kernel_dir(), _DEFAULT_DIR]):
             try:
                 st = os.stat(os.path.join(folder, name))
             except OSError:
@@ -72,18 +72,23 @@ def _signature(names):
     return tuple(sig)
 
 
-# (kernel folder, file) → (files read, their signature, text): wrappers ask
-# for their source on every call, and reading + scanning it costs ~1 ms.
+# (kernel folder, file) → (files read, their signature, text, sha256 of the
+# text): wrappers ask for their source on every call, and reading + scanning
+# it costs ~1 ms, hashing it ~30 us.
 _source_cache = {}
 
 
 def load_source(file_name):
     """The text the compiler sees for kernels/<file_name> (re-read when any
     of its files changes)."""
+    return _source_entry(file_name)[2]
+
+
+def _source_entry(file_name):
     key = (kernel_dir(), file_name)
     hit = _source_cache.get(key)
     if hit is not None and _signature(hit[0]) == hit[1]:
-        return hit[2]
+        return hit
     out, seen = [], set()
     for line in _read(file_name).splitlines(keepends=True):
         m = _INCLUDE.match(line)
@@ -96,8 +101,9 @@ def load_source(file_name):
             out.append(_read(header) + "\n")
     text = "".join(out)
     names = [file_name] + sorted(seen)
-    _source_cache[key] = (names, _signature(names), text)
-    return text
+    entry = (names, _signature(names), text, hashlib.sha256(text.encode()).hexdigest())
+    _source_cache[key] = entry
+    return entry
 
 
 _cache = {}
@@ -118,12 +124,12 @@ def random123_dir():
 
 def get_program(context, family, options=BuildOptions()):
     """Builds (or reuses) kernels/<family>.cl for context's first device."""
-    source = load_source(family + ".cl")
+    _, _, source, digest = _source_entry(family + ".cl")
     flags = options.to_string()
     if "<Random123/" in source:
         flags += f" -I {random123_dir()}"
     device = context.devices[0]
-    key = (context.int_ptr, device.int_ptr, hashlib.sha256(source.encode()).hexdigest(), flags)
+    key = (context.int_ptr, device.int_ptr, digest, flags)
     with _cache_lock:
         prog = _cache.get(key)
         if prog is None:
@@ -132,16 +138,38 @@ def get_program(context, family, options=BuildOptions()):
     return prog
 
 
+class TypedKernel:
+    """A cl.Kernel whose scalar argument types are declared
+    (set_scalar_arg_dtypes) on its first launch, from the numpy scalars the
+    wrappers pass (every scalar must be a numpy scalar, as pyopencl requires
+    of undeclared kernels; buffers and None get no type). Measured with
+    pyopencl 2026.1: an undeclared numpy scalar costs ~13 us in set_arg, so
+    a 14-argument launch took ~120-180 us of host time, the declared one
+    ~4 us. Called like a cl.Kernel: k(queue, global_size, local_size, *args)."""
+
+    __slots__ = ("kernel", "typed")
+
+    def __init__(self, kernel):
+        self.kernel, self.typed = kernel, False
+
+    def __call__(self, queue, global_size, local_size, *args):
+        if not self.typed:
+            self.kernel.set_scalar_arg_dtypes(
+                [type(a) if isinstance(a, np.generic) else None for a in args])
+            self.typed = True
+        return self.kernel(queue, global_size, local_size, *args)
+
+
 _kernels = {}
 
 
 def get_kernel(context, family, name, options=BuildOptions()):
-    """One cl.Kernel object per (program, name): set_args is then cheap."""
+    """One TypedKernel per (program, name): launches are then cheap."""
     prog = get_program(context, family, options)
     key = (id(prog), name)
     entry = _kernels.get(key)
     if entry is None:
-        entry = (prog, getattr(prog, name))  # holding prog keeps id(prog) unique
+        entry = (prog, TypedKernel(cl.Kernel(prog, name)))  # holding prog keeps id(prog) unique
         _kernels[key] = entry
     return entry[1]
 
