@@ -77,6 +77,10 @@ graf_cl_sources = files(
   'host/src/models/generator.c',
   'host/src/models/generator_forward.c',
   'host/src/models/generator_config.c',
+  'host/src/models/discriminator.c',
+  'host/src/models/discriminator_config.c',
+  'host/src/models/discriminator_forward.c',
+  'host/src/models/discriminator_r1.c',
   'host/src/ops/elementwise.c',
   'host/src/ops/activations.c',
   'host/src/ops/reduce.c',
@@ -148,6 +152,7 @@ if get_option('examples')
   executable('render_demo', files('examples/render_demo.c'), dependencies: [graf_cl_dep, m_dep])
 endif
 
+subdir('bench')
 if get_option('tests')
   subdir('tests')
 endif

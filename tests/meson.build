@@ -14,6 +14,7 @@ c_tests = [
   'test_scene',
   'test_conv',
   'test_mlp',
+  'test_discriminator',
 ]
 foreach name : c_tests
   exe = executable(name, files('c' / name + '.c'),
@@ -24,6 +25,7 @@ endforeach
 
 # Helper programs the pytest suite drives (not tests themselves).
 executable('generator_probe', files('c/generator_probe.c'), dependencies: [graf_cl_dep, m_dep])
+executable('discriminator_probe', files('c/discriminator_probe.c'), dependencies: [graf_cl_dep, m_dep])
 
 if get_option('python_tests')
   pytest_env = environment()

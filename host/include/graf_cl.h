@@ -34,6 +34,8 @@
  *   5. Release. graf_context_release() frees the programs it built and the
  *      OpenCL objects it retained; your own cl_context and queue stay yours.
  *
+ * Models: graf_cl/generator.h and graf_cl/discriminator.h (GRAF's D with R1).
+ *
  * Threading: a graf_context is not thread-safe; use one per thread.
  * Kernels: sources are embedded in the library. GRAF_CL_KERNEL_DIR=<folder>
  * makes it read kernels/ from that folder instead (development override).
@@ -72,5 +74,6 @@
 
 /* Models, assembled from the ops above. */
 #include "graf_cl/generator.h"
+#include "graf_cl/discriminator.h"
 
 #endif /* GRAF_CL_H */
