@@ -19,6 +19,10 @@ R1 (graf.md §5, §8.1; GAN_stability's compute_grad2, no 1/2 factor):
     N = B*K*K for ``normalisation="graf"`` (GRAF: per pixel, channels summed),
     N = B     for ``normalisation="image"`` (per image ||g||^2).
 Pass gamma/2 for the paper's (gamma/2)*||g||^2 convention.
+
+``d_step`` runs GRAF's whole discriminator step (real loss, R1, fake loss)
+and returns logits, losses, R1 and the gradients as numpy arrays keyed by
+GRAF's names, for comparing module by module with torch.
 """
 import numpy as np
 import pyopencl as cl
@@ -309,6 +313,42 @@ class Discriminator:
             dw = spectral_norm.spectral_norm_backward(w, u, v, S["sn"][i][1], gw)
             out[f"main.{i}.weight_orig"] = (2.0 * c) * dw.get().astype(np.float64)
         return R, out
+
+    # ------------------------------------------------------- the D step
+    def d_step(self, x_real, x_fake, gamma=10.0, normalisation="graf", r1="exact",
+               hflip_real=None, hflip_fake=None):
+        """GRAF's discriminator step (graf.md §5) in torch's order: D(real) in
+        training mode, BCE(·, 1) backward, R1 on the real batch with that
+        forward's W/σ (r1 "exact", "fd" or None), D(fake) in training mode,
+        BCE(·, 0) backward. u, v take two power iterations, as GRAF's two
+        D calls do. Returns numpy values keyed like torch's, for comparing
+        module by module: {"logits_real", "logits_fake": [B], "loss_real",
+        "loss_fake", "r1": floats, "grads": {main.<i>.weight_orig: dL/dW, the
+        sum of the real, R1 and fake terms, as after torch's three backward
+        calls}}. The optimiser step is the caller's (pygraf_cl.optim)."""
+        if r1 not in ("exact", "fd", None):
+            raise ValueError(f"discriminator: 'r1' must be 'exact', 'fd' or None, got {r1!r}")
+        out = {"grads": {}}
+
+        def add(grads):
+            for k, a in grads.items():
+                a = a.get() if isinstance(a, cla.Array) else a
+                out["grads"][k] = out["grads"].get(k, 0.0) + a.astype(np.float64)
+
+        lr = self.forward(x_real, train=True, hflip=hflip_real)
+        out["loss_real"], g = _bce_mean(lr, 1.0)
+        out["logits_real"] = lr.get()
+        add(self.backward(g, need_input=False)[0])
+        out["r1"] = 0.0
+        if r1 is not None:
+            fn = self.r1_exact if r1 == "exact" else self.r1_finite_difference
+            out["r1"], grads = fn(x_real, gamma=gamma, normalisation=normalisation, hflip=hflip_real)
+            add(grads)
+        lf = self.forward(x_fake, train=True, hflip=hflip_fake)
+        out["loss_fake"], g = _bce_mean(lf, 0.0)
+        out["logits_fake"] = lf.get()
+        add(self.backward(g, need_input=False)[0])
+        return out
 
     def _weight_keys(self):
         return [k for k in self.params if k.endswith("weight_orig")]

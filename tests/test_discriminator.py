@@ -321,3 +321,56 @@ def test_r1_exact_float32(queue, oracle, B):
         assert_close("R1 grad " + k, g[k], tg[k], np.float32, "gradient", seed)
     print(f"\nR1 float32 B={B}: exact {_rel_err(g, tg):.3e}, finite difference "
           f"{_rel_err(gfd, tg):.3e} (max rel error vs float64 torch)")
+
+
+@pytest.mark.parametrize("r1", ("exact", "fd", None))
+def test_d_step_matches_torch(queue, oracle, r1):
+    """Discriminator.d_step = GRAF's discriminator step in torch (real loss
+    backward with the real batch flipped per image, R1 on it through the
+    flip by double backward, then the fake loss), in float64 so that torch's
+    own LeakyReLUs are the reference: logits, losses, R1 and the summed
+    gradients keyed by GRAF's names, and u, v after the two power iterations.
+    The finite-difference R1 is held to its own measured error (float64,
+    default step 1e-4: ~1e-7 of the gradient's scale; bound 1e-5)."""
+    seed, rng = oracle.seed, oracle.rng
+    m, d = make_pair(queue, seed, ndf=8, dtype=np.float64)
+    B = 3
+    xr_h, xf_h = rng.uniform(-1, 1, (2, B, 3, 32, 32))
+    flip = rng.random(B) < 0.5
+    out = d.d_step(cla.to_device(queue, xr_h), cla.to_device(queue, xf_h), gamma=10.0, r1=r1,
+                   hflip_real=flip)
+
+    m.train()
+    txr = torch.from_numpy(xr_h).requires_grad_()
+    lr = run_torch(m, torch.where(torch.from_numpy(flip)[:, None, None, None], txr.flip(-1), txr))
+    loss_r = F.binary_cross_entropy_with_logits(lr, torch.ones_like(lr))
+    loss_r.backward(retain_graph=True)
+    R = torch.zeros((), dtype=torch.float64)
+    if r1 is not None:  # GAN_stability's compute_grad2 on GRAF's flat pixels (graf.md §5)
+        g = torch.autograd.grad(lr.sum(), txr, create_graph=True)[0]
+        R = 10.0 * g.permute(0, 2, 3, 1).reshape(-1, 3).pow(2).sum(1).mean()
+        R.backward()
+    lf = run_torch(m, torch.from_numpy(xf_h))
+    loss_f = F.binary_cross_entropy_with_logits(lf, torch.zeros_like(lf))
+    loss_f.backward()
+
+    f64 = np.float64
+    assert_close("logits real", out["logits_real"], lr, f64, "model", seed)
+    assert_close("logits fake", out["logits_fake"], lf, f64, "model", seed)
+    assert_close("loss real", out["loss_real"], loss_r, f64, "model", seed)
+    assert_close("loss fake", out["loss_fake"], loss_f, f64, "model", seed)
+    if r1 is None:
+        assert out["r1"] == 0.0
+    else:
+        assert_close("r1", out["r1"], R, f64, "gradient", seed)
+    tgrads = {n: p.grad for n, p in m.named_parameters()}
+    assert set(out["grads"]) == set(tgrads)
+    for k, v in tgrads.items():
+        if r1 == "fd":
+            err = float(np.max(np.abs(out["grads"][k] - v.numpy())) / np.max(np.abs(v.numpy())))
+            assert err <= 1e-5, f"{k}: finite-difference R1 step off by {err:.3g} [seed {seed}]"
+        else:
+            assert_close(k, out["grads"][k], v, f64, "gradient", seed)
+    for k, v in m.state_dict().items():
+        if not k.endswith("orig"):
+            assert_close(k, d.state_dict()[k], v, f64, "forward", seed)
