@@ -77,6 +77,7 @@ from pygraf_cl.program import default_queue  # noqa: E402
 from test_compositing import composite_ref  # noqa: E402
 from test_encoding import posenc_ref  # noqa: E402
 from test_sampling import sample_pdf_ref  # noqa: E402
+from discriminator_torch import torch_discriminator  # noqa: E402
 
 F32, F64 = np.dtype(np.float32), np.dtype(np.float64)
 
@@ -733,19 +734,7 @@ R1_B = 4
 
 
 def _r1_torch_model(ndf=64):
-    import torch.nn as nn
-    mods = []
-    for layer in dsc.architecture(32, ndf):
-        if layer[0] == "conv":
-            _, _, cin, cout, s, p = layer
-            mods.append(nn.utils.spectral_norm(nn.Conv2d(cin, cout, 4, s, p, bias=False)))
-        elif layer[0] == "in":
-            mods.append(nn.InstanceNorm2d(mods[-1].out_channels))
-        else:
-            mods.append(nn.LeakyReLU(0.2))
-    m = nn.Module()
-    m.main = nn.Sequential(*mods)
-    return m
+    return torch_discriminator(32, ndf).float()
 
 
 def case_r1(q, rng, v, _cache={}):

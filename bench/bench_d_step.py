@@ -35,30 +35,19 @@ import time
 
 import numpy as np
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PHASES = ("forward", "loss", "backward", "r1", "update")
-
-
-def torch_model(ndf):
-    """GRAF's 32x32 DCDiscriminator.main (graf.md §4): convs main.0, 3, 6, 9."""
-    sn = nn.utils.spectral_norm
-    chans = [3, 2 * ndf, 4 * ndf, 8 * ndf]
-    mods = []
-    for cin, cout in zip(chans[:-1], chans[1:]):
-        mods += [sn(nn.Conv2d(cin, cout, 4, 2, 1, bias=False)), nn.InstanceNorm2d(cout), nn.LeakyReLU(0.2)]
-    mods.append(sn(nn.Conv2d(8 * ndf, 1, 4, 1, 0, bias=False)))
-    m = nn.Module()
-    m.main = nn.Sequential(*mods)
-    return m.train()
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "tests"))
+from discriminator_torch import torch_discriminator  # noqa: E402  GRAF's D in torch (float64)
 
 
 class TorchStep:
     def __init__(self, batch, ndf, seed):
         torch.manual_seed(seed)
-        self.m = torch_model(ndf)
+        self.m = torch_discriminator(32, ndf).float().train()
         self.opt = torch.optim.RMSprop(self.m.parameters(), lr=1e-4, alpha=0.99, eps=1e-8)
         g = torch.Generator().manual_seed(seed)
         self.xr, self.xf = (torch.rand(batch, 3, 32, 32, generator=g) * 2 - 1 for _ in range(2))

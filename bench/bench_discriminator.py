@@ -25,11 +25,12 @@ import time
 import numpy as np
 import pyopencl.array as cla
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import pygraf_cl.discriminator as dsc  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests"))
+from discriminator_torch import torch_discriminator  # noqa: E402  GRAF's D in torch (float64)
 from pygraf_cl.program import default_queue  # noqa: E402
 
 
@@ -40,21 +41,6 @@ def set_threads(n):
     if n > 0:
         os.environ["POCL_MAX_PTHREAD_COUNT"] = str(n)
         torch.set_num_threads(n)
-
-
-def torch_model(ndf):
-    mods = []
-    for layer in dsc.architecture(32, ndf):
-        if layer[0] == "conv":
-            _, _, cin, cout, s, p = layer
-            mods.append(nn.utils.spectral_norm(nn.Conv2d(cin, cout, 4, s, p, bias=False)))
-        elif layer[0] == "in":
-            mods.append(nn.InstanceNorm2d(mods[-1].out_channels))
-        else:
-            mods.append(nn.LeakyReLU(0.2))
-    m = nn.Module()
-    m.main = nn.Sequential(*mods)
-    return m
 
 
 def timed(fn):
@@ -89,7 +75,7 @@ def main():
     set_threads(args.threads)
     B, q = args.batch, default_queue()
     torch.manual_seed(0)
-    m = torch_model(args.ndf).train()
+    m = torch_discriminator(32, args.ndf).float().train()
     d = dsc.Discriminator(q, 32, args.ndf)
     d.load_state_dict(m.state_dict())
     rng = np.random.default_rng(0)
@@ -144,7 +130,7 @@ def main():
 
 def r1_errors(d, m, xr, xr_h):
     """Max error of each R1 gradient relative to the largest |torch float64| value."""
-    md = torch_model(d.params["main.0.weight_orig"].shape[0] // 2).double()
+    md = torch_discriminator(32, d.params["main.0.weight_orig"].shape[0] // 2)
     md.load_state_dict({k: torch.from_numpy(v.astype(np.float64)) for k, v in d.state_dict().items()})
     md.eval()  # u, v as the last training forward left them (ours and torch's alike)
     x = torch.from_numpy(xr_h.astype(np.float64)).requires_grad_()
