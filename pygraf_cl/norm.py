@@ -6,6 +6,8 @@ per (n, c) plane over H*W, always from the input (no running statistics).
 x is [N, C, H, W] (NCHW, dense); more generally [N, C, ...] with everything
 after the first two dims forming one contiguous plane.
 """
+import dataclasses
+
 import numpy as np
 import pyopencl.array as cla
 
@@ -29,6 +31,17 @@ def _get_kernel(context, name, options):
     return k
 
 
+def _options(options, dtype):
+    """The caller's BuildOptions (fast_math; tiles and features are unused by
+    norm.cl) with dtype and wg_x forced: the kernels' dtype is the arrays' and
+    the local size is the wrapper's launch shape."""
+    if options is None:
+        options = BuildOptions()
+    elif not isinstance(options, BuildOptions):
+        raise TypeError(f"instance_norm: 'options' must be a BuildOptions, is {type(options).__name__}")
+    return dataclasses.replace(options, dtype=np.dtype(dtype), wg_x=WG)
+
+
 def _geometry(x, name="x"):
     if x.dtype not in (np.float32, np.float64):
         raise TypeError(f"instance_norm: '{name}' must be float32 or float64, is {x.dtype}")
@@ -50,9 +63,10 @@ def _check(a, name, shape, dtype):
         raise ValueError(f"instance_norm: '{name}' has {a.size} elements, expected {int(np.prod(shape))}")
 
 
-def instance_norm_forward(x, eps=EPS, out=None, mean=None, rstd=None):
+def instance_norm_forward(x, eps=EPS, out=None, mean=None, rstd=None, options=None):
     """Returns (y, mean, rstd): y like x, mean and rstd = 1/sqrt(var + eps) of
-    shape [N, C] (saved for backward and for second-order passes)."""
+    shape [N, C] (saved for backward and for second-order passes).
+    options: a BuildOptions (fast_math), dtype and wg_x forced (all three kernels)."""
     planes, hw = _geometry(x)
     if not eps > 0:
         raise ValueError(f"instance_norm: eps must be > 0, got {eps}")
@@ -63,14 +77,14 @@ def instance_norm_forward(x, eps=EPS, out=None, mean=None, rstd=None):
     _check(out, "y", x.shape, dt)
     _check(mean, "mean", x.shape[:2], dt)
     _check(rstd, "rstd", x.shape[:2], dt)
-    k = _get_kernel(x.context, "instance_norm_forward", BuildOptions(dtype=dt, wg_x=WG))
+    k = _get_kernel(x.context, "instance_norm_forward", _options(options, dt))
     k(q, (round_up(planes, WG),), (WG,), np.uint32(planes), np.uint32(hw), real(dt, eps),
       *buffer_and_offset(x, "x"), *buffer_and_offset(out, "y"),
       *buffer_and_offset(mean, "mean"), *buffer_and_offset(rstd, "rstd"))
     return out, mean, rstd
 
 
-def instance_norm_backward(x, mean, rstd, dy, out=None):
+def instance_norm_backward(x, mean, rstd, dy, out=None, options=None):
     """dx from the forward input x, its saved mean and rstd, and dy."""
     planes, hw = _geometry(x)
     dt = x.dtype
@@ -79,7 +93,7 @@ def instance_norm_backward(x, mean, rstd, dy, out=None):
     _check(dy, "dy", x.shape, dt)
     out = cla.empty_like(x) if out is None else out
     _check(out, "dx", x.shape, dt)
-    k = _get_kernel(x.context, "instance_norm_backward", BuildOptions(dtype=dt, wg_x=WG))
+    k = _get_kernel(x.context, "instance_norm_backward", _options(options, dt))
     k(x.queue, (round_up(planes, WG),), (WG,), np.uint32(planes), np.uint32(hw),
       *buffer_and_offset(x, "x"), *buffer_and_offset(mean, "mean"),
       *buffer_and_offset(rstd, "rstd"), *buffer_and_offset(dy, "dy"), *buffer_and_offset(out, "dx"))
@@ -93,7 +107,7 @@ def _overlaps(a, b):
     return a.offset < b.offset + b.nbytes and b.offset < a.offset + a.nbytes
 
 
-def instance_norm_second_order(y, rstd, hdot, ydot, a, abar, out=None, accumulate=False):
+def instance_norm_second_order(y, rstd, hdot, ydot, a, abar, out=None, accumulate=False, options=None):
     """The instance norm's term of a second-order (forward-over-reverse) pass,
     per (n, c) plane (J = the Jacobian at the forward's input, symmetric):
         term = d/dh <a, J(h) hdot> = -r (q ydot + p abar) - r^2 y (M - p q),
@@ -116,7 +130,7 @@ def instance_norm_second_order(y, rstd, hdot, ydot, a, abar, out=None, accumulat
     for name, t in dict(y=y, rstd=rstd, **ins).items():
         if _overlaps(out, t):
             raise ValueError(f"instance_norm_second_order: 'out' overlaps '{name}'")
-    k = _get_kernel(y.context, "instance_norm_second_order", BuildOptions(dtype=dt, wg_x=WG))
+    k = _get_kernel(y.context, "instance_norm_second_order", _options(options, dt))
     k(y.queue, (round_up(planes, WG),), (WG,), np.uint32(planes), np.uint32(hw),
       np.int32(1 if accumulate else 0), *buffer_and_offset(y, "y"), *buffer_and_offset(rstd, "rstd"),
       *buffer_and_offset(hdot, "hdot"), *buffer_and_offset(ydot, "ydot"), *buffer_and_offset(a, "a"),

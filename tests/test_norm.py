@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 
 import pygraf_cl.norm as nm
+from pygraf_cl.options import BuildOptions
 from oracle import TOLERANCES
 from test_optim import GrafError, GrafTensor, clib  # noqa: F401  (clib: the C-wrapper fixture)
 
@@ -76,6 +77,11 @@ def bounds(x, dy, dtype):
     e_r = g * r  # var = mean of squares of shifted values: relative error ~g, halved by sqrt
     xh = (x - mean) * r
     e_xh = (g * (d + d.mean(dim=2, keepdim=True)) + e_mean) * r + ad * e_r
+    # The forward's y = ((x - K) - dmean) * rstd never forms the rounded mean
+    # K + dmean (only backward reads it), so y's bound has no e_mean term, no
+    # g * |mean|: that is what the shift buys on planes whose mean is large
+    # against their spread (and what reassociating the shift loses).
+    e_y = g * (d + d.mean(dim=2, keepdim=True)) * r + ad * e_r
     mg, mgx = dy.mean(dim=2, keepdim=True), (dy * xh).mean(dim=2, keepdim=True)
     e_mg = g * dy.abs().mean(dim=2, keepdim=True)
     e_mgx = g * (dy.abs() * xh.abs()).mean(dim=2, keepdim=True) + (dy.abs() * e_xh).mean(dim=2, keepdim=True)
@@ -83,7 +89,7 @@ def bounds(x, dy, dtype):
     e_dx = (r * (g * (dy.abs() + mg.abs() + xh.abs() * mgx.abs()) + e_mg + e_xh * mgx.abs()
                  + xh.abs() * e_mgx) + dx.abs() * e_r / r)
     return {k: 2 * float(v.max()) for k, v in
-            (("y", e_xh), ("mean", e_mean), ("rstd", e_r), ("dx", e_dx))}
+            (("y", e_xh), ("y_fwd", e_y), ("mean", e_mean), ("rstd", e_r), ("dx", e_dx))}
 
 
 def _tol(dtype, kind, atol):
@@ -134,32 +140,72 @@ def test_constant_planes_stay_finite(oracle, dtype):
     x[:, ::2] = oracle.uniform(-3, 3, 3, 3, 1, 1)  # every other plane constant
     const = torch.zeros(shape[:2], dtype=torch.bool)
     const[:, ::2] = True
+    check_constant_planes(oracle, x, oracle.randn(*shape), const, dtype)
+
+
+def check_constant_planes(oracle, x, dy, const, dtype, options=None, y_bound="y"):
+    """check() with the exact reference on the planes marked const ([N, C]
+    bool; see test_constant_planes_stay_finite), both kernels built with
+    options; y_bound: the bounds() key y is held to. torch gets each plane
+    minus its first element (y, rstd and dx are exactly invariant to a
+    plane's shift; the mean gets it back): on planes with mean 1e3 and spread
+    1e-2, torch's own float64 y is off by ~u |mean| rstd = 1e-11, beyond
+    float64's y_fwd, while x - K is exact (Sterbenz) or below that bound."""
+    shape = x.shape
+    dims = tuple(range(2, x.ndim))
+
+    def shift(x):
+        return x.reshape(shape[0], shape[1], -1)[:, :, 0].reshape(shape[:2] + (1,) * (x.dim() - 2))
 
     def ref(x):
-        y, mean, rstd = reference(x)
+        K = shift(x)
+        y, mean, rstd = reference(x - K)
+        mean += K.reshape(shape[:2])
         y[const] = 0.0
-        mean[const] = x[:, :, 0, 0][const]
+        mean[const] = K.reshape(shape[:2])[const]
         rstd[const] = 1 / np.sqrt(EPS)
         return {"y": y, "mean": mean, "rstd": rstd}
 
-    dy = oracle.randn(*shape)
     b = bounds(x, dy, dtype)
-    oracle.check(lambda x, y, mean, rstd: nm.instance_norm_forward(x, out=y, mean=mean, rstd=rstd),
-                 ref, {"x": x}, {"y": shape, "mean": shape[:2], "rstd": shape[:2]}, dtype=dtype,
-                 tol={k: _tol(dtype, "forward", b[k]) for k in ("y", "mean", "rstd")})
+    tol = {k: _tol(dtype, "forward", b[k]) for k in ("mean", "rstd")}
+    tol["y"] = _tol(dtype, "forward", b[y_bound])
+    oracle.check(lambda x, y, mean, rstd: nm.instance_norm_forward(x, out=y, mean=mean, rstd=rstd,
+                                                                   options=options),
+                 ref, {"x": x}, {"y": shape, "mean": shape[:2], "rstd": shape[:2]}, dtype=dtype, tol=tol)
 
     def run(x, dy, dx):
-        _, mean, rstd = nm.instance_norm_forward(x)
-        nm.instance_norm_backward(x, mean, rstd, dy, out=dx)
+        _, mean, rstd = nm.instance_norm_forward(x, options=options)
+        nm.instance_norm_backward(x, mean, rstd, dy, out=dx, options=options)
 
     def ref_dx(x, dy):
-        dx = grad(x, dy)
-        exact = (dy - dy.mean(dim=(2, 3), keepdim=True)) / np.sqrt(EPS)
+        dx = grad(x - shift(x), dy)
+        exact = (dy - dy.mean(dim=dims, keepdim=True)) / np.sqrt(EPS)
         dx[const] = exact[const]
         return {"dx": dx}
 
     oracle.check(run, ref_dx, {"x": x, "dy": dy}, {"dx": shape}, dtype=dtype, kind="gradient",
                  tol=_tol(dtype, "gradient", b["dx"]))
+
+
+@pytest.mark.parametrize("fast", (False, True), ids=("plain", "fast_math"))
+@pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
+def test_ill_conditioned_planes_keep_the_shift(oracle, dtype, fast):
+    """Hard case (bench_accuracy's norm case): plane means 1e3 U(-1, 1) with
+    spread 1e-2 (condition 1e5), every fourth plane constant. The shifted
+    statistics keep y within bounds()'s y_fwd, which has no g |mean| term
+    (measured <= 0.008 of it over 10 seeds, either dtype, plain or fast).
+    With GRAF_FAST_MATH the compiler's reassociation of (x - K) - dmean into
+    x - (K + dmean) put that term back (42x y_fwd in float32, 62x in
+    float64; y 1e-3 of its scale) until norm.cl's NORM_KEEP_ORDER pragma.
+    Same bounds with and without fast math: contraction only removes
+    roundings, and the pragma forbids the reordering the bound rests on."""
+    shape = (2, 8, 8, 8)
+    x = oracle.uniform(-1e3, 1e3, *shape[:2], 1, 1) + oracle.randn(*shape, scale=1e-2)
+    x[:, ::4] = oracle.uniform(-1e3, 1e3, shape[0], shape[1] // 4, 1, 1)
+    const = torch.zeros(shape[:2], dtype=torch.bool)
+    const[:, ::4] = True
+    check_constant_planes(oracle, x, oracle.randn(*shape), const, dtype,
+                          options=BuildOptions(fast_math=fast), y_bound="y_fwd")
 
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
@@ -188,6 +234,8 @@ def test_wrapper_rejects_bad_arguments(queue):
         nm.instance_norm_forward(cla.zeros(queue, (6, 16), np.float32))
     with pytest.raises(ValueError, match="eps must be > 0"):
         nm.instance_norm_forward(x, eps=0.0)
+    with pytest.raises(TypeError, match="'options' must be a BuildOptions, is str"):
+        nm.instance_norm_forward(x, options="-cl-fast-relaxed-math")
     with pytest.raises(ValueError, match="'mean' has 5 elements"):
         nm.instance_norm_forward(x, mean=cla.zeros(queue, (5,), np.float32))
     with pytest.raises(TypeError, match="'dy' is float64"):
@@ -297,8 +345,9 @@ def test_second_order_constant_planes(oracle, queue, dtype):
                            accumulate, exact_zero=const)
 
 
+@pytest.mark.parametrize("fast", (False, True), ids=("plain", "fast_math"))
 @pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
-def test_second_order_large_means(oracle, queue, dtype):
+def test_second_order_large_means(oracle, queue, dtype, fast):
     """Hard case for the kernel's own sums: tangent and adjoint with means 1e3
     times their spread. y, rstd, ydot, abar come from float64 torch (rounded
     to dtype), so that only this kernel's arithmetic is measured (the
@@ -308,7 +357,9 @@ def test_second_order_large_means(oracle, queue, dtype):
     past the float64 tolerance), so it gets hdot and a centred per plane:
     the term is exactly invariant to their plane means (J 1 = 0 and J is
     symmetric, so <a + c, J(h)(hdot + d)> = <a, J(h) hdot> for every h), and
-    so are ydot = J hdot and abar = J a."""
+    so are ydot = J hdot and abar = J a. Also with GRAF_FAST_MATH (same
+    tolerance): this kernel's output was bit-identical to plain math even
+    before norm.cl's NORM_KEEP_ORDER pragma; the test keeps it so."""
     shape = (2, 4, 16, 16)
     h = oracle.randn(*shape) + _plane_offsets(oracle, shape, 2.0)
     hdot = oracle.randn(*shape) + 1e3 * np.sign(_plane_offsets(oracle, shape, 1.0))
@@ -317,7 +368,9 @@ def test_second_order_large_means(oracle, queue, dtype):
     y, _, rstd = reference(hr[0])
     ydot, abar = grad(hr[0], _centred(hr[1])), grad(hr[0], _centred(hr[2]))
     exact = {"y": y.numpy(), "rstd": rstd.numpy(), "ydot": ydot.numpy(), "abar": abar.numpy()}
-    check_second_order(oracle, queue, h, hdot, a, dtype, False, kernel_inputs=exact, centre=True)
+    opts = BuildOptions(fast_math=fast)
+    check_second_order(oracle, queue, h, hdot, a, dtype, False, kernel_inputs=exact, centre=True,
+                       call=lambda *args, **kw: nm.instance_norm_second_order(*args, **kw, options=opts))
 
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
