@@ -339,14 +339,18 @@ __kernel void conv2d_forward(const uint N, const uint Cin, const uint Hp, const 
  * 256->512). Work-items are ordered by class first, so that consecutive
  * ones use the same ceil(KH/sh)*ceil(KW/sw) taps of the weight panel and
  * find them in cache. Global: (sh*sw*nqb, Cin blocks); nqb = tiles of TN
- * per class = ceil(N*Hc*Wc / TN). */
+ * per class = ceil(N*Hc*Wc / TN). has_bias: add bias[ci] at the store (the
+ * epilogue of conv_transpose2d_forward, which is this op with the roles
+ * swapped; 0 for the conv2d input gradient, whose results stay as they were). */
 __kernel void conv2d_backward_input(const uint N, const uint Cin, const uint H, const uint W,
                                     const uint Cout, const uint OHp, const uint OWp,
                                     const uint KH, const uint KW, const uint sh, const uint sw,
                                     const uint ph, const uint pw, const uint PT, const uint PL,
                                     const uint Hc, const uint Wc, const uint nqb,
+                                    const uint has_bias,
                                     __global const real *dyp, const ulong dyp_off,
                                     __global const real *wd, const ulong wd_off,
+                                    __global const real *bias, const ulong bias_off,
                                     __global real *dx, const ulong dx_off)
 {
     const uint g = get_global_id(0), cb = get_global_id(1);
@@ -404,7 +408,7 @@ __kernel void conv2d_backward_input(const uint N, const uint Cin, const uint H, 
             CONV_VSTORE(acc[t][j], 0, v);
             for (int l = 0; l < CONV_VW; ++l) {
                 const uint ci = cb * GRAF_TILE_M + t * CONV_VW + l;
-                if (ci < Cin) out[ci * plane] = v[l];
+                if (ci < Cin) out[ci * plane] = has_bias ? v[l] + bias[bias_off + ci] : v[l];
             }
         }
     }
@@ -419,15 +423,18 @@ __kernel void conv2d_backward_input(const uint N, const uint Cin, const uint H, 
  * the taps). dyq: dy packed NCHW [N][Cout][OHp][OWq], zero-padded with PT
  * rows and PL columns before and enough after that every vector lies inside.
  * Global: (sh*sw*N*nrb*ncb, ceil(Cin/TN)); nrb = row blocks of TMV per class
- * (Hc rows), ncb = column blocks of CONV_VW per phase row. */
+ * (Hc rows), ncb = column blocks of CONV_VW per phase row. has_bias as in
+ * conv2d_backward_input. */
 __kernel void conv2d_backward_input_rows(const uint N, const uint Cin, const uint H,
                                          const uint W, const uint Cout, const uint OHp,
                                          const uint OWq, const uint KH, const uint KW,
                                          const uint sh, const uint sw, const uint ph,
                                          const uint pw, const uint PT, const uint PL,
                                          const uint Hc, const uint nrb, const uint ncb,
+                                         const uint has_bias,
                                          __global const real *dyq, const ulong dyq_off,
                                          __global const real *w, const ulong w_off,
+                                         __global const real *bias, const ulong bias_off,
                                          __global real *dx, const ulong dx_off)
 {
     uint g = get_global_id(0);
@@ -482,7 +489,11 @@ __kernel void conv2d_backward_input_rows(const uint N, const uint Cin, const uin
                                  (ulong)sw * cbk * CONV_VW;
             real v[CONV_VW];
             CONV_VSTORE(acc[r][j], 0, v);
-            for (uint l = 0; l < nl; ++l) out[l * sw] = v[l];
+            if (has_bias) {
+                const real b = bias[bias_off + ci0 + j];
+                for (uint l = 0; l < nl; ++l) out[l * sw] = v[l] + b;
+            } else
+                for (uint l = 0; l < nl; ++l) out[l * sw] = v[l];
         }
     }
 }

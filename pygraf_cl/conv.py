@@ -1,4 +1,6 @@
-"""Wrappers of kernels/conv.cl (C: host/src/ops/conv.c): 2-D convolution.
+"""Wrappers of kernels/conv.cl (C: host/src/ops/conv.c): 2-D convolution, and
+the transposed convolution that runs the same kernels with the roles swapped
+(conv_transpose2d_*, end of file).
 
 Layouts as PyTorch: x [N, Cin, H, W], weight [Cout, Cin, KH, KW], y [N, Cout,
 OH, OW], OH = (H + 2*ph - KH) // sh + 1; zero padding, no dilation or groups.
@@ -342,13 +344,23 @@ def conv2d_forward(x, weight, bias=None, stride=1, padding=0, out=None, workspac
 def conv2d_backward_input(dy, weight, x_shape, stride=1, padding=0, out=None, workspace=None,
                           tile=None):
     """dx = ∂L/∂x given dy = ∂L/∂y, as torch.nn.grad.conv2d_input."""
+    return _backward_input(dy, weight, x_shape, stride, padding, out, workspace, tile)
+
+
+def _backward_input(dy, weight, x_shape, stride, padding, out, workspace, tile, bias=None,
+                    names=("dy", "dx")):
+    """conv2d_backward_input, plus bias [Cin] added in the kernel's store
+    (conv_transpose2d_forward's epilogue); `names` name dy and dx in errors."""
     dtype = _dtype(dy)
     g = geometry(x_shape, weight.shape, stride, padding, dtype, tile, "backward_input")
     _check(weight, "weight", (g.Cout, g.Cin, g.KH, g.KW), dtype)
-    _check(dy, "dy", (g.N, g.Cout, g.OH, g.OW), dtype)
+    _check(dy, names[0], (g.N, g.Cout, g.OH, g.OW), dtype)
+    if bias is not None:
+        _check(bias, "bias", (g.Cin,), dtype)
     if out is None:
         out = cla.empty(dy.queue, (g.N, g.Cin, g.H, g.W), dtype, allocator=dy.allocator)
-    _check(out, "dx", (g.N, g.Cin, g.H, g.W), dtype)
+    _check(out, names[1], (g.N, g.Cin, g.H, g.W), dtype)
+    b = buffer_and_offset(bias, "bias") if bias is not None else (None, np.uint64(0))
     q, opts = dy.queue, g.options(dtype)
     ws = _workspace(q, g, "backward_input", dtype, workspace)
     dyp, wd = _parts(ws, g, "backward_input")
@@ -363,8 +375,8 @@ def conv2d_backward_input(dy, weight, x_shape, stride=1, padding=0, out=None, wo
         k = _get_kernel(q.context, "conv2d_backward_input_rows", opts)
         k(q, (round_up(total, g.wg_x), -(-g.Cin // g.tile_n)), (g.wg_x, 1),
           *_u(g.N, g.Cin, g.H, g.W, g.Cout, g.OHp, g.OWq, g.KH, g.KW, g.sh, g.sw, g.ph, g.pw,
-              g.PT, g.PL, hc, nrb, g.col_blocks),
-          *dyp, *buffer_and_offset(weight, "weight"), *buffer_and_offset(out, "dx"))
+              g.PT, g.PL, hc, nrb, g.col_blocks, bias is not None),
+          *dyp, *buffer_and_offset(weight, "weight"), *b, *buffer_and_offset(out, "dx"))
         return out
     _pack_nhwc(q, opts, buffer_and_offset(dy, "dy"), g.Cout, g.OH, g.OW, g.OHp, g.OWp, g.Cout,
                g.PT, g.PL, g.N, dyp)
@@ -375,8 +387,8 @@ def conv2d_backward_input(dy, weight, x_shape, stride=1, padding=0, out=None, wo
     k = _get_kernel(q.context, "conv2d_backward_input", opts)
     k(q, (round_up(g.sh * g.sw * nqb, g.wg_x), g.cin_blocks), (g.wg_x, 1),
       *_u(g.N, g.Cin, g.H, g.W, g.Cout, g.OHp, g.OWp, g.KH, g.KW, g.sh, g.sw, g.ph, g.pw,
-          g.PT, g.PL, hc, wc, nqb),
-      *dyp, *wd, *buffer_and_offset(out, "dx"))
+          g.PT, g.PL, hc, wc, nqb, bias is not None),
+      *dyp, *wd, *b, *buffer_and_offset(out, "dx"))
     return out
 
 
@@ -384,14 +396,21 @@ def conv2d_backward_weight(x, dy, w_shape, stride=1, padding=0, out=None, bias_o
                            workspace=None, tile=None):
     """dw = ∂L/∂weight (and db = ∂L/∂bias into bias_out when given), as
     torch.nn.grad.conv2d_weight. Returns dw."""
+    return _backward_weight(x, dy, w_shape, stride, padding, out, bias_out, dy, workspace, tile)
+
+
+def _backward_weight(x, dy, w_shape, stride, padding, out, bias_out, bias_of, workspace, tile,
+                     names=("x", "dy")):
+    """conv2d_backward_weight; bias_out = the sum of bias_of [N, C, H, W] over
+    n and pixels (dy for conv2d, the other operand for the transposed op)."""
     dtype = _dtype(x)
     g = geometry(x.shape, w_shape, stride, padding, dtype, tile, "backward_weight")
-    _check(dy, "dy", (g.N, g.Cout, g.OH, g.OW), dtype)
+    _check(dy, names[1], (g.N, g.Cout, g.OH, g.OW), dtype)
     if out is None:
         out = cla.empty(x.queue, (g.Cout, g.Cin, g.KH, g.KW), dtype, allocator=x.allocator)
     _check(out, "dw", (g.Cout, g.Cin, g.KH, g.KW), dtype)
     if bias_out is not None:
-        _check(bias_out, "db", (g.Cout,), dtype)
+        _check(bias_out, "db", (bias_of.shape[1],), dtype)
     q, opts = x.queue, g.options(dtype)
     ws = _workspace(q, g, "backward_weight", dtype, workspace)
     cols, _ = _parts(ws, g, "backward_weight")
@@ -406,6 +425,108 @@ def conv2d_backward_weight(x, dy, w_shape, stride=1, padding=0, out=None, bias_o
       *buffer_and_offset(out, "dw"))
     if bias_out is not None:
         kb = _get_kernel(q.context, "conv2d_backward_bias", opts)
-        kb(q, (round_up(g.Cout, PACK_WG),), (PACK_WG,), *_u(g.N, g.Cout, g.OH * g.OW),
-           *buffer_and_offset(dy, "dy"), *buffer_and_offset(bias_out, "db"))
+        Nb, Cb, Hb, Wb = bias_of.shape
+        kb(q, (round_up(Cb, PACK_WG),), (PACK_WG,), *_u(Nb, Cb, Hb * Wb),
+           *buffer_and_offset(bias_of, "dy"), *buffer_and_offset(bias_out, "db"))
     return out
+
+
+# ------------------------------------------------------------ conv transpose
+# torch.nn.functional.conv_transpose2d (no dilation or groups): x [N, C1, H, W],
+# weight [C1, C2, KH, KW], y [N, C2, OH, OW], OH = (H-1)*sh - 2*ph + KH + oph.
+# No kernels of their own (host/include/graf_cl/conv.h): they run the conv2d
+# ops with the roles swapped, for the convolution of a y-shaped input with the
+# same weight (Cout = C1, Cin = C2), whose output is H x W for output_padding <
+# stride: forward = conv2d_backward_input (bias added in its store), input
+# gradient = conv2d_forward, weight gradient = conv2d_backward_weight(x=dy, dy=x).
+_T = "conv_transpose2d"
+_T_RUNS = {"forward": "backward_input", "backward_input": "forward",
+           "backward_weight": "backward_weight"}
+
+
+def transpose_output_shape(x_shape, w_shape, stride=1, padding=0, output_padding=0):
+    """y's shape [N, C2, OH, OW]; checks the arguments (ValueError naming the value)."""
+    if len(x_shape) != 4:
+        raise ValueError(f"{_T}: 'x' must be 4-D [N, C1, H, W], is {len(x_shape)}-D")
+    if len(w_shape) != 4:
+        raise ValueError(f"{_T}: 'weight' must be 4-D [C1, C2, KH, KW], is {len(w_shape)}-D")
+    N, C1, H, W = (int(v) for v in x_shape)
+    C1w, C2, KH, KW = (int(v) for v in w_shape)
+    if min(N, C1, H, W, C1w, C2, KH, KW) < 1:
+        raise ValueError(f"{_T}: empty shape x {tuple(x_shape)}, weight {tuple(w_shape)}")
+    if C1w != C1:
+        raise ValueError(f"{_T}: 'weight' has {C1w} input channels (dim 0), 'x' has {C1}")
+    sh, sw = _pair(stride, "stride")
+    ph, pw = _pair(padding, "padding")
+    oph, opw = _pair(output_padding, "output_padding")
+    if sh < 1 or sw < 1:
+        raise ValueError(f"{_T}: 'stride' must be >= 1, got {(sh, sw)}")
+    if ph < 0 or pw < 0:
+        raise ValueError(f"{_T}: 'padding' must be >= 0, got {(ph, pw)}")
+    if oph < 0 or opw < 0 or oph >= sh or opw >= sw:
+        raise ValueError(f"{_T}: 'output_padding' {(oph, opw)} must be >= 0 and smaller than "
+                         f"the stride {(sh, sw)}")
+    OH, OW = (H - 1) * sh - 2 * ph + KH + oph, (W - 1) * sw - 2 * pw + KW + opw
+    if OH < 1 or OW < 1:
+        raise ValueError(f"{_T}: output would be empty ({OH} x {OW}) with padding {(ph, pw)}")
+    return N, C2, OH, OW
+
+
+def conv_transpose2d_workspace_elements(op, x_shape, w_shape, stride=1, padding=0,
+                                        output_padding=0, dtype=np.float32, tile=None):
+    """Elements the transposed op `op` ("forward", "backward_input",
+    "backward_weight") needs: those of the conv2d op it runs."""
+    if op not in _T_RUNS:
+        raise ValueError(f"{_T}: unknown op '{op}', expected one of {OPS}")
+    y_shape = transpose_output_shape(x_shape, w_shape, stride, padding, output_padding)
+    return workspace_elements(_T_RUNS[op], y_shape, w_shape, stride, padding, dtype, tile)
+
+
+def _t_check(arr, name, shape, dtype):
+    if arr.dtype != dtype:
+        raise TypeError(f"{_T}: '{name}' is {arr.dtype}, expected {dtype}")
+    if tuple(arr.shape) != tuple(shape):
+        raise ValueError(f"{_T}: '{name}' has shape {tuple(arr.shape)}, expected {tuple(shape)}")
+
+
+def conv_transpose2d_forward(x, weight, bias=None, stride=1, padding=0, output_padding=0,
+                             out=None, workspace=None, tile=None):
+    """y = conv_transpose2d(x, weight, bias) as torch.nn.functional.conv_transpose2d."""
+    dtype = _dtype(x)
+    y_shape = transpose_output_shape(x.shape, weight.shape, stride, padding, output_padding)
+    _t_check(weight, "weight", weight.shape, dtype)
+    if bias is not None:
+        _t_check(bias, "bias", (y_shape[1],), dtype)
+    if out is not None:
+        _t_check(out, "y", y_shape, dtype)
+    return _backward_input(x, weight, y_shape, stride, padding, out, workspace, tile, bias,
+                           names=("x", "y"))
+
+
+def conv_transpose2d_backward_input(dy, weight, x_shape, stride=1, padding=0, output_padding=0,
+                                    out=None, workspace=None, tile=None):
+    """dx = ∂L/∂x [N, C1, H, W] given dy = ∂L/∂y: conv2d_forward(dy, weight)."""
+    dtype = _dtype(dy)
+    y_shape = transpose_output_shape(x_shape, weight.shape, stride, padding, output_padding)
+    _t_check(weight, "weight", weight.shape, dtype)
+    _t_check(dy, "dy", y_shape, dtype)
+    if out is not None:
+        _t_check(out, "dx", tuple(x_shape), dtype)
+    return conv2d_forward(dy, weight, None, stride, padding, out=out, workspace=workspace,
+                          tile=tile)
+
+
+def conv_transpose2d_backward_weight(x, dy, w_shape, stride=1, padding=0, output_padding=0,
+                                     out=None, bias_out=None, workspace=None, tile=None):
+    """dw = ∂L/∂weight [C1, C2, KH, KW] (and db = ∂L/∂bias [C2], the sum of dy
+    over n and pixels, into bias_out when given): conv2d_backward_weight with
+    x and dy swapped. Returns dw."""
+    dtype = _dtype(x)
+    y_shape = transpose_output_shape(x.shape, w_shape, stride, padding, output_padding)
+    _t_check(dy, "dy", y_shape, dtype)
+    if out is not None:
+        _t_check(out, "dw", tuple(w_shape), dtype)
+    if bias_out is not None:
+        _t_check(bias_out, "db", (y_shape[1],), dtype)
+    return _backward_weight(dy, x, w_shape, stride, padding, out, bias_out, dy, workspace, tile,
+                            names=("dy", "x"))

@@ -1,6 +1,8 @@
 """kernels/conv.cl against torch (float64): conv2d forward, input and weight
 gradients (and the bias gradient), at odd shapes, every GRAF discriminator
-layer at full channel count, several tilings, and hard cases.
+layer at full channel count, several tilings, and hard cases; and
+conv_transpose2d (the chairs generator's up-conv) against F.conv_transpose2d
+and its autograd (end of file).
 
 Tolerances. Every output element is one sum of n products, accumulated by
 n fused multiply-adds in one work-item (plus the bias add). The classic
@@ -267,3 +269,181 @@ def test_conv_wrapper_rejects_bad_arguments(queue):
         conv.conv2d_forward(x, w, tile=(24, 12, 4))
     with pytest.raises(ValueError, match="'bias' has shape"):
         conv.conv2d_forward(x, w, bias=cla.zeros(queue, (5,), np.float32))
+
+
+# ------------------------------------------------------------ conv transpose
+# conv_transpose2d_* run the conv2d kernels with the roles swapped
+# (host/include/graf_cl/conv.h); here they are checked against torch float64
+# F.conv_transpose2d and its autograd. Same bound, with n the terms of each sum:
+#   forward (conv2d_backward_input over C1 channels): a y pixel gets the taps
+#     kh = (oh + ph) mod sh + sh*i, at most ceil(KH/sh) x ceil(KW/sw) of them,
+#     C1 products each, plus the bias add;
+#   input gradient (conv2d_forward of dy): C2*KH*KW products;
+#   weight gradient (conv2d_backward_weight, x and dy swapped): N*H*W products;
+#   bias gradient: N*OH*OW terms.
+
+def _t_out(H, K, s, p, op):
+    return (H - 1) * s - 2 * p + K + op
+
+
+def _cdiv(a, b):
+    return -(-a // b)
+
+
+def check_transpose(oracle, N, C1, H, W, C2, KH, KW, s, p, op, dtype, bias=True, tile=None,
+                    w_scale=1.0):
+    """conv_transpose2d forward (with or without bias), input, weight and bias
+    gradients against torch float64 autograd, through the oracle."""
+    s, p, op = _pair(s), _pair(p), _pair(op)
+    x = oracle.randn(N, C1, H, W)
+    w = oracle.randn(C1, C2, KH, KW, scale=w_scale)
+    b = oracle.randn(C2)
+    OH, OW = _t_out(H, KH, s[0], p[0], op[0]), _t_out(W, KW, s[1], p[1], op[1])
+    dy = oracle.randn(N, C2, OH, OW)
+    tx, tw, tb, tdy = _t(x, dtype), _t(w, dtype), _t(b, dtype), _t(dy, dtype)
+    kw = dict(stride=s, padding=p, output_padding=op)
+
+    def ref_grads(x, w, b, dy):
+        x, w, b = (t.clone().requires_grad_(True) for t in (x, w, b))
+        F.conv_transpose2d(x, w, b, **kw).backward(dy)
+        return x.grad, w.grad, b.grad
+
+    # forward
+    terms = F.conv_transpose2d(tx.abs(), tw.abs(), tb.abs() if bias else None, **kw)
+    n = C1 * _cdiv(KH, s[0]) * _cdiv(KW, s[1]) + 1
+    inputs = {"x": x, "w": w, "b": b} if bias else {"x": x, "w": w}
+
+    def run_fwd(x, w, y, b=None):
+        conv.conv_transpose2d_forward(x, w, b, s, p, op, out=y, tile=tile)
+
+    oracle.check(run_fwd, lambda x, w, b=None: {"y": F.conv_transpose2d(x, w, b, **kw)},
+                 inputs, {"y": (N, C2, OH, OW)}, dtype=dtype, tol=_atol(n, dtype, terms))
+
+    # input gradient: autograd's x.grad
+    terms = F.conv2d(tdy.abs(), tw.abs(), stride=s, padding=p)
+    oracle.check(lambda dy, w, b, dx: conv.conv_transpose2d_backward_input(
+                     dy, w, (N, C1, H, W), s, p, op, out=dx, tile=tile),
+                 lambda dy, w, b: {"dx": ref_grads(tx, w, b, dy)[0]},
+                 {"dy": dy, "w": w, "b": b}, {"dx": (N, C1, H, W)}, dtype=dtype, kind="gradient",
+                 tol=_atol(C2 * KH * KW, dtype, terms))
+
+    # weight and bias gradients: autograd's w.grad, b.grad
+    terms_w = _grad_weight(tdy.abs(), (C1, C2, KH, KW), tx.abs(), s, p)
+    terms_b = tdy.abs().sum(dim=(0, 2, 3))
+
+    def ref_wb(x, dy):
+        _, gw, gb = ref_grads(x, tw, tb, dy)
+        return {"dw": gw, "db": gb}
+
+    oracle.check(lambda x, dy, dw, db: conv.conv_transpose2d_backward_weight(
+                     x, dy, (C1, C2, KH, KW), s, p, op, out=dw, bias_out=db, tile=tile),
+                 ref_wb, {"x": x, "dy": dy}, {"dw": (C1, C2, KH, KW), "db": (C2,)}, dtype=dtype,
+                 kind="gradient", tol={"dw": _atol(N * H * W, dtype, terms_w),
+                                       "db": _atol(N * OH * OW, dtype, terms_b)})
+
+
+# (N, C1, H, W, C2, KH, KW, stride, padding, output_padding)
+TRANSPOSE = [
+    (2, 256, 8, 8, 92, 5, 5, 2, 2, 1),   # chairs generator up-conv: 8x8 -> 16x16
+    (2, 92, 8, 8, 3, 5, 5, 2, 2, 1),     # chairs RGB layer: C2 < VW, the rows kernel
+    (2, 64, 8, 8, 32, 4, 4, 2, 1, 0),    # GRAF-like k4 s2 p1: 8x8 -> 16x16
+    (3, 5, 7, 6, 7, 3, 3, 1, 0, 0),      # k3 s1 p0: 9x8
+    (2, 7, 5, 4, 17, 2, 2, 3, 1, 2),     # k2 s3 p1 op2: taps miss some phases (zeros)
+    (1, 3, 1, 1, 5, 3, 3, 2, 1, 1),      # 1x1 input
+    (2, 17, 3, 5, 20, 4, 3, (2, 3), (1, 0), (1, 2)),
+]
+
+
+def _t_id(s):
+    return f"{s[1]}to{s[4]}-{s[2]}x{s[3]}-k{s[5]}x{s[6]}-s{s[7]}-p{s[8]}-op{s[9]}"
+
+
+@pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
+@pytest.mark.parametrize("shape", TRANSPOSE, ids=_t_id)
+def test_conv_transpose(oracle, shape, dtype):
+    check_transpose(oracle, *shape, dtype=dtype, w_scale=0.05 if shape[1] >= 64 else 1.0)
+
+
+def test_conv_transpose_without_bias(oracle):
+    check_transpose(oracle, 2, 20, 5, 6, 18, 5, 5, 2, 2, 1, np.float32, bias=False)
+    check_transpose(oracle, 2, 6, 5, 6, 3, 5, 5, 2, 2, 1, np.float64, bias=False)
+
+
+def test_conv_transpose_tilings(oracle):
+    check_transpose(oracle, 2, 37, 4, 5, 50, 5, 5, 2, 2, 1, np.float32, tile=(48, 5, 3))
+    check_transpose(oracle, 2, 11, 4, 5, 9, 4, 4, 2, 1, 0, np.float64, tile=(24, 7, 2))
+
+
+def test_conv_transpose_is_conv2d_input_gradient_and_bias_epilogue(oracle, queue):
+    """Without bias the transposed forward is bit-for-bit conv2d_backward_input
+    (same kernels, has_bias = 0); zero weights give exactly the bias in both
+    input-gradient kernels (C2 >= VW and C2 < VW)."""
+    N, C1, H, W, C2 = 2, 6, 4, 5, 20
+    dy = oracle.randn(N, C1, H, W)
+    w = oracle.randn(C1, C2, 5, 5)
+    a = cla.to_device(queue, dy.astype(np.float32))
+    wd = cla.to_device(queue, w.astype(np.float32))
+    y1 = conv.conv_transpose2d_forward(a, wd, None, 2, 2, 1).get()
+    y2 = conv.conv2d_backward_input(a, wd, (N, C2, 8, 10), 2, 2).get()
+    assert np.array_equal(y1.view(np.uint32), y2.view(np.uint32))
+    b = oracle.randn(C2)
+    for c2 in (C2, 3):  # both input-gradient kernels
+        oracle.check(lambda x, w, b, y: conv.conv_transpose2d_forward(x, w, b, 2, 2, 1, out=y),
+                     lambda x, w, b: {"y": b.view(1, -1, 1, 1).expand(N, c2, 8, 10)},
+                     {"x": dy, "w": np.zeros((C1, c2, 5, 5)), "b": b[:c2]},
+                     {"y": (N, c2, 8, 10)}, tol=(0.0, 0.0))
+
+
+def test_conv_transpose_workspace_at_an_offset_and_sizes(queue, oracle):
+    x_shape, w_shape = (2, 20, 5, 4), (20, 17, 5, 5)
+    need = max(conv.conv_transpose2d_workspace_elements(op, x_shape, w_shape, 2, 2, 1)
+               for op in ("forward", "backward_input", "backward_weight"))
+    # each size is that of the conv2d op run on the y-shaped input
+    assert conv.conv_transpose2d_workspace_elements("forward", x_shape, w_shape, 2, 2, 1) == \
+        conv.workspace_elements("backward_input", (2, 17, 10, 8), w_shape, 2, 2)
+    assert conv.conv_transpose2d_workspace_elements("backward_input", x_shape, w_shape, 2, 2, 1) == \
+        conv.workspace_elements("forward", (2, 17, 10, 8), w_shape, 2, 2)
+    whole = cla.empty(queue, (need + 11,), np.float32)
+    ws = whole[11:]
+    x, w, b = oracle.randn(*x_shape), oracle.randn(*w_shape), oracle.randn(17)
+    tx, tw, tb = _t(x, np.float32), _t(w, np.float32), _t(b, np.float32)
+    kw = dict(stride=2, padding=2, output_padding=1)
+    terms = F.conv_transpose2d(tx.abs(), tw.abs(), tb.abs(), **kw)
+    oracle.check(lambda x, w, b, y: conv.conv_transpose2d_forward(x, w, b, 2, 2, 1, out=y,
+                                                                  workspace=ws),
+                 lambda x, w, b: {"y": F.conv_transpose2d(x, w, b, **kw)},
+                 {"x": x, "w": w, "b": b}, {"y": (2, 17, 10, 8)},
+                 tol=_atol(20 * 9 + 1, np.float32, terms))
+
+
+def test_conv_transpose_rejects_bad_arguments(queue):
+    x = cla.zeros(queue, (2, 6, 4, 4), np.float32)
+    w = cla.zeros(queue, (6, 3, 5, 5), np.float32)
+    with pytest.raises(ValueError, match=r"'output_padding' \(2, 2\) must be >= 0 and smaller "
+                                         r"than the stride \(2, 2\)"):
+        conv.conv_transpose2d_forward(x, w, None, 2, 2, 2)
+    with pytest.raises(ValueError, match=r"'output_padding' \(1, 1\).*stride \(1, 1\)"):
+        conv.conv_transpose2d_forward(x, w, None, 1, 0, 1)
+    with pytest.raises(ValueError, match="'weight' has 5 input channels"):
+        conv.conv_transpose2d_forward(x, cla.zeros(queue, (5, 3, 5, 5), np.float32))
+    with pytest.raises(ValueError, match=r"output would be empty \(-1 x -1\)"):
+        conv.conv_transpose2d_forward(cla.zeros(queue, (1, 6, 1, 1), np.float32), w, None, 1, 3)
+    with pytest.raises(ValueError, match=r"'y' has shape \(2, 3, 8, 8\), expected \(2, 3, 8, 7\)"):
+        conv.conv_transpose2d_forward(x, w, None, 2, 2, (1, 0),
+                                      out=cla.zeros(queue, (2, 3, 8, 8), np.float32))
+    with pytest.raises(ValueError, match=r"'bias' has shape \(6,\), expected \(3,\)"):
+        conv.conv_transpose2d_forward(x, w, cla.zeros(queue, (6,), np.float32), 2, 2, 1)
+    with pytest.raises(TypeError, match="'weight' is float64"):
+        conv.conv_transpose2d_forward(x, cla.zeros(queue, (6, 3, 5, 5), np.float64))
+    with pytest.raises(ValueError, match=r"'dy' has shape \(2, 3, 7, 7\), expected \(2, 3, 8, 8\)"):
+        conv.conv_transpose2d_backward_input(cla.zeros(queue, (2, 3, 7, 7), np.float32), w,
+                                             x.shape, 2, 2, 1)
+    with pytest.raises(ValueError, match=r"'db' has shape \(6,\), expected \(3,\)"):
+        conv.conv_transpose2d_backward_weight(x, cla.zeros(queue, (2, 3, 8, 8), np.float32),
+                                              w.shape, 2, 2, 1,
+                                              bias_out=cla.zeros(queue, (6,), np.float32))
+    with pytest.raises(ValueError, match="'workspace' has 10 elements"):
+        conv.conv_transpose2d_forward(x, w, None, 2, 2, 1,
+                                      workspace=cla.zeros(queue, (10,), np.float32))
+    with pytest.raises(ValueError, match="unknown op 'sideways'"):
+        conv.conv_transpose2d_workspace_elements("sideways", x.shape, w.shape)

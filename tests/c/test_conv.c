@@ -1,5 +1,6 @@
 /* test_conv.c — the C wrappers of the discriminator's layer kernels (conv,
- * instance norm, spectral norm) against plain double-precision C, with every
+ * instance norm, spectral norm) and of conv_transpose2d (the generator's
+ * up-conv) against plain double-precision C, with every
  * tensor and the workspace at a non-zero offset, both input-gradient
  * variants (lanes over row pixels for Cin < 16, over Cin otherwise), the
  * weight gradient's patch matrix with and without padding columns, the
@@ -177,6 +178,110 @@ static void conv_case(graf_context *ctx, shape c, int with_bias)
     free(y), free(ya), free(dx), free(dxa), free(dw), free(dwa), free(db), free(dba);
 }
 
+/* conv_transpose2d (torch semantics) against plain double C: forward with
+ * bias, the input, weight and bias gradients, every tensor at an offset, and
+ * its argument checks. */
+static void transpose_case(graf_context *ctx, shape c, size_t op)
+{
+    /* c.Cin = C1 (x channels), c.Cout = C2 (y channels); weight [C1][C2][KH][KW] */
+    size_t OH = (c.H - 1) * c.s + c.KH + op - 2 * c.p, OW = (c.W - 1) * c.s + c.KW + op - 2 * c.p;
+    size_t nx = c.N * c.Cin * c.H * c.W, nw = c.Cin * c.Cout * c.KH * c.KW, ny = c.N * c.Cout * OH * OW;
+    float *x = malloc(nx * 4), *w = malloc(nw * 4), *b = malloc(c.Cout * 4), *dy = malloc(ny * 4);
+    unsigned seed = 4242u + (unsigned)(c.Cin * 7 + c.Cout);
+    for (size_t i = 0; i < nx; ++i) x[i] = frand(&seed);
+    for (size_t i = 0; i < nw; ++i) w[i] = frand(&seed);
+    for (size_t i = 0; i < c.Cout; ++i) b[i] = frand(&seed);
+    for (size_t i = 0; i < ny; ++i) dy[i] = frand(&seed);
+    double *y = calloc(ny, 8), *ya = calloc(ny, 8), *dx = calloc(nx, 8), *dxa = calloc(nx, 8);
+    double *dw = calloc(nw, 8), *dwa = calloc(nw, 8), *db = calloc(c.Cout, 8), *dba = calloc(c.Cout, 8);
+    for (size_t i = 0; i < ny; ++i) {
+        size_t co = i / (OH * OW) % c.Cout;
+        y[i] = b[co], ya[i] = fabs(b[co]), db[co] += dy[i], dba[co] += fabs(dy[i]);
+    }
+    for (size_t n = 0; n < c.N; ++n)
+        for (size_t ci = 0; ci < c.Cin; ++ci)
+            for (size_t ih = 0; ih < c.H; ++ih)
+                for (size_t iw = 0; iw < c.W; ++iw)
+                    for (size_t co = 0; co < c.Cout; ++co)
+                        for (size_t kh = 0; kh < c.KH; ++kh)
+                            for (size_t kw = 0; kw < c.KW; ++kw) {
+                                long oh = (long)(ih * c.s + kh) - (long)c.p;
+                                long ow = (long)(iw * c.s + kw) - (long)c.p;
+                                if (oh < 0 || ow < 0 || oh >= (long)OH || ow >= (long)OW) continue;
+                                size_t xi = ((n * c.Cin + ci) * c.H + ih) * c.W + iw;
+                                size_t wi = ((ci * c.Cout + co) * c.KH + kh) * c.KW + kw;
+                                size_t yi = ((n * c.Cout + co) * OH + (size_t)oh) * OW + (size_t)ow;
+                                y[yi] += (double)x[xi] * w[wi], ya[yi] += fabs((double)x[xi] * w[wi]);
+                                dx[xi] += (double)dy[yi] * w[wi], dxa[xi] += fabs((double)dy[yi] * w[wi]);
+                                dw[wi] += (double)dy[yi] * x[xi], dwa[wi] += fabs((double)dy[yi] * x[xi]);
+                            }
+    cl_mem bx = upload(x, nx), bw = upload(w, nw), bb = upload(b, c.Cout), bdy = upload(dy, ny);
+    cl_mem by = upload(NULL, ny), bdx = upload(NULL, nx), bdw = upload(NULL, nw), bdb = upload(NULL, c.Cout);
+    graf_tensor tx = t4(bx, c.N, c.Cin, c.H, c.W), tw = t4(bw, c.Cin, c.Cout, c.KH, c.KW);
+    graf_tensor ty = t4(by, c.N, c.Cout, OH, OW), tdy = t4(bdy, c.N, c.Cout, OH, OW);
+    graf_tensor tdx = t4(bdx, c.N, c.Cin, c.H, c.W), tdw = t4(bdw, c.Cin, c.Cout, c.KH, c.KW);
+    graf_tensor tb = graf_tensor_1d(bb, OFF * 4, GRAF_DTYPE_FLOAT32, c.Cout);
+    graf_tensor tdb = graf_tensor_1d(bdb, OFF * 4, GRAF_DTYPE_FLOAT32, c.Cout);
+    graf_conv_transpose2d_params prm =
+        graf_conv_transpose2d_params_make((unsigned)c.s, (unsigned)c.p, (unsigned)op);
+    size_t xs[4] = {c.N, c.Cin, c.H, c.W}, wsh[4] = {c.Cin, c.Cout, c.KH, c.KW}, need = 0, e;
+    for (int o = 0; o < 3; ++o) {
+        CHECK_STATUS(graf_conv_transpose2d_workspace_elements((graf_conv2d_op)o, GRAF_DTYPE_FLOAT32,
+                                                              xs, wsh, &prm, &e),
+                     GRAF_SUCCESS);
+        if (e > need) need = e;
+    }
+    cl_mem bws = upload(NULL, need);
+    graf_tensor tws = graf_tensor_1d(bws, OFF * 4, GRAF_DTYPE_FLOAT32, need);
+    CHECK_STATUS(graf_conv_transpose2d_forward(ctx, &tx, &tw, &tb, &ty, &prm, &tws, NULL),
+                 GRAF_SUCCESS);
+    CHECK_STATUS(graf_conv_transpose2d_backward_input(ctx, &tdy, &tw, &tdx, &prm, &tws, NULL),
+                 GRAF_SUCCESS);
+    CHECK_STATUS(graf_conv_transpose2d_backward_weight(ctx, &tx, &tdy, &tdw, &tdb, &prm, &tws, NULL),
+                 GRAF_SUCCESS);
+    size_t most = nx > nw ? (nx > ny ? nx : ny) : (nw > ny ? nw : ny);
+    float *got = malloc(most * 4);
+    size_t taps = ((c.KH + c.s - 1) / c.s) * ((c.KW + c.s - 1) / c.s); /* per y pixel */
+    int bad = 0;
+    download(by, got, ny);
+    bad += compare("convT y", got, y, ya, ny, c.Cin * taps + 1);
+    download(bdx, got, nx);
+    bad += compare("convT dx", got, dx, dxa, nx, c.Cout * c.KH * c.KW);
+    download(bdw, got, nw);
+    bad += compare("convT dw", got, dw, dwa, nw, c.N * c.H * c.W);
+    download(bdb, got, c.Cout);
+    bad += compare("convT db", got, db, dba, c.Cout, c.N * OH * OW);
+    if (bad)
+        fprintf(stderr, "conv_transpose %zux%zux%zux%zu -> %zu k%zu s%zu p%zu op%zu: %d wrong\n",
+                c.N, c.Cin, c.H, c.W, c.Cout, c.KH, c.s, c.p, op, bad);
+    CHECK(bad == 0);
+
+    graf_conv_transpose2d_params bad_op = prm;
+    bad_op.output_padding_w = (unsigned)c.s;
+    CHECK_STATUS(graf_conv_transpose2d_forward(ctx, &tx, &tw, &tb, &ty, &bad_op, &tws, NULL),
+                 GRAF_ERROR_INVALID_ARGUMENT);
+    CHECK(strstr(graf_context_last_error(ctx), "output_padding") != NULL);
+    graf_tensor wrong_w = t4(bw, c.Cin - 1, c.Cout, c.KH, c.KW); /* C1 >= 2 in every case */
+    CHECK_STATUS(graf_conv_transpose2d_forward(ctx, &tx, &wrong_w, NULL, &ty, &prm, &tws, NULL),
+                 GRAF_ERROR_SHAPE_MISMATCH);
+    CHECK(strstr(graf_context_last_error(ctx), "input channels") != NULL);
+    graf_tensor wrong_y = ty;
+    wrong_y.shape[3] = OW - 1;
+    CHECK_STATUS(graf_conv_transpose2d_forward(ctx, &tx, &tw, NULL, &wrong_y, &prm, &tws, NULL),
+                 GRAF_ERROR_SHAPE_MISMATCH);
+    CHECK(strstr(graf_context_last_error(ctx), "'y'") != NULL);
+    graf_tensor short_db = graf_tensor_1d(bdb, OFF * 4, GRAF_DTYPE_FLOAT32, c.Cout - 1);
+    CHECK_STATUS(graf_conv_transpose2d_backward_weight(ctx, &tx, &tdy, &tdw, &short_db, &prm, &tws,
+                                                       NULL),
+                 GRAF_ERROR_SHAPE_MISMATCH);
+    CHECK(strstr(graf_context_last_error(ctx), "'db'") != NULL);
+
+    cl_mem all[] = {bx, bw, bb, bdy, by, bdx, bdw, bdb, bws};
+    for (size_t i = 0; i < sizeof all / sizeof *all; ++i) clReleaseMemObject(all[i]);
+    free(x), free(w), free(b), free(dy), free(got);
+    free(y), free(ya), free(dx), free(dxa), free(dw), free(dwa), free(db), free(dba);
+}
+
 static void norm_case(graf_context *ctx, size_t N, size_t C, size_t HW)
 {
     size_t n = N * C * HW, planes = N * C;
@@ -313,6 +418,9 @@ int main(void)
     conv_case(ctx, (shape){2, 20, 6, 5, 17, 4, 4, 1, 2}, 0);
     conv_case(ctx, (shape){1, 70, 8, 8, 64, 4, 4, 2, 1}, 1);
     conv_case(ctx, (shape){2, 64, 4, 4, 1, 4, 4, 1, 0}, 0);
+    transpose_case(ctx, (shape){2, 20, 4, 4, 17, 5, 5, 2, 2}, 1); /* chairs-like, C2 >= 16 */
+    transpose_case(ctx, (shape){2, 9, 4, 3, 3, 5, 5, 2, 2}, 1);  /* C2 < 16: the rows kernel */
+    transpose_case(ctx, (shape){1, 4, 3, 5, 6, 2, 2, 3, 1}, 2);  /* k2 s3 p1 op2 */
     norm_case(ctx, 2, 3, 25);
     norm_case(ctx, 1, 4, 1);
     spectral_case(ctx, 7, 45);

@@ -85,6 +85,61 @@ GRAF_API graf_status graf_conv2d_backward_weight(graf_context *ctx, const graf_t
                                                  const graf_conv2d_params *params,
                                                  const graf_tensor *workspace, cl_event *event);
 
+/* ------------------------------------------------------ ops: conv transpose */
+/* Transposed convolution with torch.nn.functional.conv_transpose2d semantics
+ * (no dilation, no groups), as the chairs generator's DECONVOLUTION layers:
+ *   x [N][C1][H][W]     weight [C1][C2][KH][KW] (torch's layout)     bias [C2]
+ *   y [N][C2][OH][OW]   OH = (H - 1)*stride_h - 2*pad_h + KH + output_padding_h
+ * (OW likewise; must be >= 1), output_padding < stride as torch requires.
+ * No kernels of their own: they run the conv2d kernels with the roles swapped,
+ * for the convolution of y-shaped input with the same weight ([Cout = C1]
+ * [Cin = C2]), whose output is exactly H x W for any output_padding < stride:
+ *   forward          = conv2d_backward_input(dy = x, weight, dx = y), the bias
+ *                      added in that kernel's store (an epilogue);
+ *   backward_input   = conv2d_forward(x = dy, weight) -> dx [N][C1][H][W];
+ *   backward_weight  = conv2d_backward_weight(x = dy, dy = x) -> dw [C1][C2][KH][KW],
+ *                      db [C2] = sum of dy over n and pixels (conv2d's bias kernel).
+ * Workspaces, tiling, determinism and the 2^32 limit are those of the conv2d op
+ * that runs (tile_m's lanes: C2 for the forward, C1 for the input gradient). */
+
+typedef struct graf_conv_transpose2d_params {
+    unsigned stride_h, stride_w;                 /* >= 1 */
+    unsigned pad_h, pad_w;                       /* rows/columns cropped from each side */
+    unsigned output_padding_h, output_padding_w; /* extra rows/columns after; < stride */
+    unsigned tile_m, tile_n, wg_x;               /* as graf_conv2d_params; 0 = default */
+} graf_conv_transpose2d_params;
+
+/* Square stride, padding and output padding, default tiling. */
+GRAF_API graf_conv_transpose2d_params graf_conv_transpose2d_params_make(unsigned stride,
+                                                                        unsigned pad,
+                                                                        unsigned output_padding);
+
+/* Workspace elements the transposed op `op` (GRAF_CONV2D_FORWARD: the
+ * conv-transpose forward, and so on) needs for x [N][C1][H][W] and weight
+ * [C1][C2][KH][KW] in `dtype`, into *elements. */
+GRAF_API graf_status graf_conv_transpose2d_workspace_elements(
+    graf_conv2d_op op, graf_dtype dtype, const size_t x_shape[4], const size_t w_shape[4],
+    const graf_conv_transpose2d_params *params, size_t *elements);
+
+/* y = conv_transpose2d(x, weight) + bias. bias may be NULL (no bias). */
+GRAF_API graf_status graf_conv_transpose2d_forward(graf_context *ctx, const graf_tensor *x,
+                                                   const graf_tensor *weight,
+                                                   const graf_tensor *bias, const graf_tensor *y,
+                                                   const graf_conv_transpose2d_params *params,
+                                                   const graf_tensor *workspace, cl_event *event);
+
+/* dx [N][C1][H][W] from dy [N][C2][OH][OW] and weight; dx's shape supplies H, W. */
+GRAF_API graf_status graf_conv_transpose2d_backward_input(
+    graf_context *ctx, const graf_tensor *dy, const graf_tensor *weight, const graf_tensor *dx,
+    const graf_conv_transpose2d_params *params, const graf_tensor *workspace, cl_event *event);
+
+/* dw [C1][C2][KH][KW] from x and dy, and db [C2] = sum of dy over n and
+ * pixels when db is not NULL. Both overwritten, not accumulated into. */
+GRAF_API graf_status graf_conv_transpose2d_backward_weight(
+    graf_context *ctx, const graf_tensor *x, const graf_tensor *dy, const graf_tensor *dw,
+    const graf_tensor *db, const graf_conv_transpose2d_params *params,
+    const graf_tensor *workspace, cl_event *event);
+
 #ifdef __cplusplus
 }
 #endif

@@ -254,6 +254,13 @@ static void arg_mem(args *a, cl_mem buf, cl_ulong off)
 
 static void arg_t(args *a, const graf_tensor *t) { arg_mem(a, t->buffer, graf_tensor_elem_offset(t)); }
 
+/* An optional bias: a NULL buffer when there is none (has_bias = 0). */
+static void arg_bias(args *a, const graf_tensor *b)
+{
+    if (b) arg_t(a, b);
+    else arg_mem(a, NULL, 0);
+}
+
 static graf_status begin(graf_context *ctx, const graf_build_options *o, const char *name, args *a)
 {
     a->ctx = ctx, a->name = name, a->i = 0;
@@ -333,17 +340,30 @@ static graf_status pack_weight(graf_context *ctx, const graf_build_options *o, c
     return launch_dim1(&a, lanes_padded / vector_width(o->dtype), others, CONV_PACK_WG, NULL);
 }
 
+/* db [C] = sum of dy [N][C][P] over n and p. */
+static graf_status backward_bias(graf_context *ctx, const graf_build_options *o, size_t N, size_t C,
+                                 size_t P, const graf_tensor *dy, const graf_tensor *db,
+                                 cl_event *ev)
+{
+    args b;
+    if (begin(ctx, o, "conv2d_backward_bias", &b)) return b.st;
+    arg_u(&b, N), arg_u(&b, C), arg_u(&b, P);
+    arg_t(&b, dy), arg_t(&b, db);
+    return launch(&b, C, 1, CONV_PACK_WG, ev);
+}
+
 static void shape4(const graf_tensor *t, size_t s[4])
 {
     for (int i = 0; i < 4; ++i) s[i] = t->shape[i];
 }
 
-graf_status graf_conv2d_forward(graf_context *ctx, const graf_tensor *x, const graf_tensor *weight,
-                                const graf_tensor *bias, const graf_tensor *y,
-                                const graf_conv2d_params *params, const graf_tensor *workspace,
-                                cl_event *ev)
+/* The three ops, named `op` in their errors (conv2d_* or the
+ * conv_transpose2d_* op that runs them with the roles swapped). */
+static graf_status forward_impl(const char *op, graf_context *ctx, const graf_tensor *x,
+                                const graf_tensor *weight, const graf_tensor *bias,
+                                const graf_tensor *y, const graf_conv2d_params *params,
+                                const graf_tensor *workspace, cl_event *ev)
 {
-    const char *op = "conv2d_forward";
     if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
     graf_status st = graf_tensor_validate(ctx, x, "x");
     if (st) return st;
@@ -373,30 +393,30 @@ graf_status graf_conv2d_forward(graf_context *ctx, const graf_tensor *x, const g
     arg_u(&a, g.OH), arg_u(&a, g.OW), arg_u(&a, g.KH), arg_u(&a, g.KW), arg_u(&a, g.sh);
     arg_u(&a, g.sw), arg_u(&a, bias != NULL);
     arg_mem(&a, workspace->buffer, base), arg_mem(&a, workspace->buffer, base + p[0]);
-    if (bias) arg_t(&a, bias);
-    else arg_mem(&a, NULL, 0);
-    arg_t(&a, y);
+    arg_bias(&a, bias), arg_t(&a, y);
     return launch(&a, cdiv(g.N * g.OH * g.OW, g.tn), g.cob, g.wg, ev);
 }
 
-graf_status graf_conv2d_backward_input(graf_context *ctx, const graf_tensor *dy,
-                                       const graf_tensor *weight, const graf_tensor *dx,
-                                       const graf_conv2d_params *params,
+/* bias [Cin] (may be NULL) is added to dx in the compute kernel's store. */
+static graf_status backward_input_impl(const char *op, graf_context *ctx, const graf_tensor *dy,
+                                       const graf_tensor *weight, const graf_tensor *bias,
+                                       const graf_tensor *dx, const graf_conv2d_params *params,
                                        const graf_tensor *workspace, cl_event *ev)
 {
-    const char *op = "conv2d_backward_input";
     if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
     graf_status st = graf_tensor_validate(ctx, dy, "dy");
     if (st) return st;
     graf_dtype dt = dy->dtype;
     if ((st = check(ctx, op, dy, "dy", 4, dt)) || (st = check(ctx, op, weight, "weight", 4, dt)) ||
-        (st = check(ctx, op, dx, "dx", 4, dt)))
+        (st = check(ctx, op, dx, "dx", 4, dt)) ||
+        (bias && (st = check(ctx, op, bias, "bias", 1, dt))))
         return st;
     size_t xs[4], ws[4], p[2];
     shape4(dx, xs), shape4(weight, ws);
     geom g;
     if ((st = make_geom(ctx, op, GRAF_CONV2D_BACKWARD_INPUT, dt, xs, ws, params, &g))) return st;
     if ((st = check_shape(ctx, op, dy, "dy", g.N, g.Cout, g.OH, g.OW))) return st;
+    if (bias && (st = check_shape(ctx, op, bias, "bias", g.Cin, 0, 0, 0))) return st;
     if ((st = check_workspace(ctx, op, workspace, dt, &g, GRAF_CONV2D_BACKWARD_INPUT, p))) return st;
 
     graf_build_options o = options_for(dt, &g);
@@ -417,8 +437,9 @@ graf_status graf_conv2d_backward_input(graf_context *ctx, const graf_tensor *dy,
         arg_u(&a, g.N), arg_u(&a, g.Cin), arg_u(&a, g.H), arg_u(&a, g.W), arg_u(&a, g.Cout);
         arg_u(&a, g.OHp), arg_u(&a, g.OWq), arg_u(&a, g.KH), arg_u(&a, g.KW), arg_u(&a, g.sh);
         arg_u(&a, g.sw), arg_u(&a, g.ph), arg_u(&a, g.pw), arg_u(&a, g.PT), arg_u(&a, g.PL);
-        arg_u(&a, hc), arg_u(&a, nrb), arg_u(&a, g.col_blocks);
-        arg_mem(&a, workspace->buffer, base), arg_t(&a, weight), arg_t(&a, dx);
+        arg_u(&a, hc), arg_u(&a, nrb), arg_u(&a, g.col_blocks), arg_u(&a, bias != NULL);
+        arg_mem(&a, workspace->buffer, base), arg_t(&a, weight);
+        arg_bias(&a, bias), arg_t(&a, dx);
         return launch(&a, items, cdiv(g.Cin, g.tn), g.wg, ev);
     }
     if ((st = pack_nhwc(ctx, &o, dy, g.N, g.Cout, g.OH, g.OW, g.OHp, g.OWp, g.Cout, g.PT, g.PL,
@@ -437,18 +458,20 @@ graf_status graf_conv2d_backward_input(graf_context *ctx, const graf_tensor *dy,
     arg_u(&a, g.N), arg_u(&a, g.Cin), arg_u(&a, g.H), arg_u(&a, g.W), arg_u(&a, g.Cout);
     arg_u(&a, g.OHp), arg_u(&a, g.OWp), arg_u(&a, g.KH), arg_u(&a, g.KW), arg_u(&a, g.sh);
     arg_u(&a, g.sw), arg_u(&a, g.ph), arg_u(&a, g.pw), arg_u(&a, g.PT), arg_u(&a, g.PL);
-    arg_u(&a, hc), arg_u(&a, wc), arg_u(&a, nqb);
+    arg_u(&a, hc), arg_u(&a, wc), arg_u(&a, nqb), arg_u(&a, bias != NULL);
     arg_mem(&a, workspace->buffer, base), arg_mem(&a, workspace->buffer, base + p[0]);
-    arg_t(&a, dx);
+    arg_bias(&a, bias), arg_t(&a, dx);
     return launch(&a, items, g.cib, g.wg, ev);
 }
 
-graf_status graf_conv2d_backward_weight(graf_context *ctx, const graf_tensor *x,
+/* db (may be NULL) = the sum of db_of [N][C][H][W] over n and pixels: dy for
+ * conv2d, the other operand for the transposed op. */
+static graf_status backward_weight_impl(const char *op, graf_context *ctx, const graf_tensor *x,
                                         const graf_tensor *dy, const graf_tensor *dw,
-                                        const graf_tensor *db, const graf_conv2d_params *params,
+                                        const graf_tensor *db, const graf_tensor *db_of,
+                                        const graf_conv2d_params *params,
                                         const graf_tensor *workspace, cl_event *ev)
 {
-    const char *op = "conv2d_backward_weight";
     if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
     graf_status st = graf_tensor_validate(ctx, x, "x");
     if (st) return st;
@@ -461,7 +484,7 @@ graf_status graf_conv2d_backward_weight(graf_context *ctx, const graf_tensor *x,
     geom g;
     if ((st = make_geom(ctx, op, GRAF_CONV2D_BACKWARD_WEIGHT, dt, xs, ws, params, &g))) return st;
     if ((st = check_shape(ctx, op, dy, "dy", g.N, g.Cout, g.OH, g.OW))) return st;
-    if (db && (st = check_shape(ctx, op, db, "db", g.Cout, 0, 0, 0))) return st;
+    if (db && (st = check_shape(ctx, op, db, "db", db_of->shape[1], 0, 0, 0))) return st;
     if ((st = check_workspace(ctx, op, workspace, dt, &g, GRAF_CONV2D_BACKWARD_WEIGHT, p))) return st;
 
     graf_build_options o = options_for(dt, &g);
@@ -480,9 +503,197 @@ graf_status graf_conv2d_backward_weight(graf_context *ctx, const graf_tensor *x,
     arg_mem(&a, workspace->buffer, base), arg_t(&a, dy), arg_t(&a, dw);
     if (!db) return launch(&a, items, blocks, g.wg, ev);
     if ((st = launch(&a, items, blocks, g.wg, NULL))) return st;
-    args b;
-    if (begin(ctx, &o, "conv2d_backward_bias", &b)) return b.st;
-    arg_u(&b, g.N), arg_u(&b, g.Cout), arg_u(&b, g.OH * g.OW);
-    arg_t(&b, dy), arg_t(&b, db);
-    return launch(&b, g.Cout, 1, CONV_PACK_WG, ev);
+    return backward_bias(ctx, &o, db_of->shape[0], db_of->shape[1],
+                         db_of->shape[2] * db_of->shape[3], db_of, db, ev);
+}
+
+graf_status graf_conv2d_forward(graf_context *ctx, const graf_tensor *x, const graf_tensor *weight,
+                                const graf_tensor *bias, const graf_tensor *y,
+                                const graf_conv2d_params *params, const graf_tensor *workspace,
+                                cl_event *ev)
+{
+    return forward_impl("conv2d_forward", ctx, x, weight, bias, y, params, workspace, ev);
+}
+
+graf_status graf_conv2d_backward_input(graf_context *ctx, const graf_tensor *dy,
+                                       const graf_tensor *weight, const graf_tensor *dx,
+                                       const graf_conv2d_params *params,
+                                       const graf_tensor *workspace, cl_event *ev)
+{
+    return backward_input_impl("conv2d_backward_input", ctx, dy, weight, NULL, dx, params,
+                               workspace, ev);
+}
+
+graf_status graf_conv2d_backward_weight(graf_context *ctx, const graf_tensor *x,
+                                        const graf_tensor *dy, const graf_tensor *dw,
+                                        const graf_tensor *db, const graf_conv2d_params *params,
+                                        const graf_tensor *workspace, cl_event *ev)
+{
+    return backward_weight_impl("conv2d_backward_weight", ctx, x, dy, dw, db, dy, params,
+                                workspace, ev);
+}
+
+/* ------------------------------------------------------------ conv transpose */
+
+graf_conv_transpose2d_params graf_conv_transpose2d_params_make(unsigned stride, unsigned pad,
+                                                               unsigned output_padding)
+{
+    graf_conv_transpose2d_params p = {stride, stride, pad, pad, output_padding, output_padding,
+                                      0, 0, 0};
+    return p;
+}
+
+/* Checks the conv-transpose arguments in its own terms (x [N][C1][H][W],
+ * weight [C1][C2][KH][KW]) and gives the output shape ys [N][C2][OH][OW] and
+ * the params of the convolution whose roles it swaps. For output_padding <
+ * stride that convolution of a ys-shaped input has exactly H x W outputs:
+ * (OH + 2p - KH)/s + 1 = H - 1 + floor(output_padding/s) + 1. */
+static graf_status transpose_shapes(graf_context *ctx, const char *op, const size_t xs[4],
+                                    const size_t ws[4], const graf_conv_transpose2d_params *p,
+                                    size_t ys[4], graf_conv2d_params *cp)
+{
+    if (!p) return graf_fail(ctx, GRAF_ERROR_NULL_HANDLE, "%s: params is NULL", op);
+    for (int i = 0; i < 4; ++i) {
+        if (!xs[i] || !ws[i])
+            return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH,
+                             "%s: empty shape (x dim %d = %zu, weight dim %d = %zu)", op, i, xs[i],
+                             i, ws[i]);
+        if (xs[i] > CONV_MAX_INDEX || ws[i] > CONV_MAX_INDEX)
+            return graf_fail(ctx, GRAF_ERROR_SIZE_OVERFLOW, "%s: dimension %d exceeds 2^32", op, i);
+    }
+    if (ws[0] != xs[1])
+        return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH,
+                         "%s: weight has %zu input channels (dim 0), x has %zu", op, ws[0], xs[1]);
+    if (!p->stride_h || !p->stride_w)
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: stride must be >= 1, got %ux%u", op,
+                         p->stride_h, p->stride_w);
+    if (p->output_padding_h >= p->stride_h || p->output_padding_w >= p->stride_w)
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT,
+                         "%s: output_padding %ux%u must be smaller than the stride %ux%u", op,
+                         p->output_padding_h, p->output_padding_w, p->stride_h, p->stride_w);
+    if (p->pad_h > 0xffffu || p->pad_w > 0xffffu)
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: padding %ux%u out of range", op,
+                         p->pad_h, p->pad_w);
+    /* < 2^64: (2^32 - 2) * (2^32 - 1) + 2 * 2^32 */
+    typedef unsigned long long ull;
+    ull fh = (ull)(xs[2] - 1) * p->stride_h + ws[2] + p->output_padding_h;
+    ull fw = (ull)(xs[3] - 1) * p->stride_w + ws[3] + p->output_padding_w;
+    ull ch = 2ull * p->pad_h, cw = 2ull * p->pad_w;
+    if (fh <= ch || fw <= cw)
+        return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH,
+                         "%s: output would be empty (%lld x %lld) with padding %ux%u", op,
+                         (long long)fh - (long long)ch, (long long)fw - (long long)cw, p->pad_h,
+                         p->pad_w);
+    if (fh - ch > CONV_MAX_INDEX || fw - cw > CONV_MAX_INDEX)
+        return graf_fail(ctx, GRAF_ERROR_SIZE_OVERFLOW, "%s: output dimension exceeds 2^32", op);
+    ys[0] = xs[0], ys[1] = ws[1], ys[2] = (size_t)(fh - ch), ys[3] = (size_t)(fw - cw);
+    graf_conv2d_params c = {p->stride_h, p->stride_w, p->pad_h, p->pad_w,
+                            p->tile_m, p->tile_n, p->wg_x};
+    *cp = c;
+    return GRAF_SUCCESS;
+}
+
+graf_status graf_conv_transpose2d_workspace_elements(graf_conv2d_op op, graf_dtype dtype,
+                                                     const size_t x_shape[4],
+                                                     const size_t w_shape[4],
+                                                     const graf_conv_transpose2d_params *params,
+                                                     size_t *elements)
+{
+    const char *name = "conv_transpose2d_workspace_elements";
+    if (!x_shape || !w_shape || !elements)
+        return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE,
+                         "%s: x_shape, w_shape and elements are required", name);
+    /* The conv2d op each transposed op runs. */
+    static const graf_conv2d_op runs[3] = {GRAF_CONV2D_BACKWARD_INPUT, GRAF_CONV2D_FORWARD,
+                                           GRAF_CONV2D_BACKWARD_WEIGHT};
+    if (op < GRAF_CONV2D_FORWARD || op > GRAF_CONV2D_BACKWARD_WEIGHT)
+        return graf_fail(NULL, GRAF_ERROR_INVALID_ARGUMENT, "%s: op %d", name, (int)op);
+    size_t ys[4];
+    graf_conv2d_params cp;
+    graf_status st = transpose_shapes(NULL, name, x_shape, w_shape, params, ys, &cp);
+    if (st) return st;
+    geom g;
+    if ((st = make_geom(NULL, name, runs[op], dtype, ys, w_shape, &cp, &g))) return st;
+    size_t p[2];
+    parts(&g, runs[op], p);
+    *elements = p[0] + p[1];
+    return GRAF_SUCCESS;
+}
+
+/* transpose_shapes of the x-shaped tensor x (dx for the input gradient) and
+ * the weight tensor, both already checked 4-D. */
+static graf_status transpose_prologue(graf_context *ctx, const char *op, const graf_tensor *x,
+                                      const graf_tensor *w,
+                                      const graf_conv_transpose2d_params *params, size_t ys[4],
+                                      graf_conv2d_params *cp)
+{
+    size_t xs[4], ws[4];
+    shape4(x, xs), shape4(w, ws);
+    return transpose_shapes(ctx, op, xs, ws, params, ys, cp);
+}
+
+graf_status graf_conv_transpose2d_forward(graf_context *ctx, const graf_tensor *x,
+                                          const graf_tensor *weight, const graf_tensor *bias,
+                                          const graf_tensor *y,
+                                          const graf_conv_transpose2d_params *params,
+                                          const graf_tensor *workspace, cl_event *ev)
+{
+    const char *op = "conv_transpose2d_forward";
+    if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
+    graf_status st = graf_tensor_validate(ctx, x, "x");
+    if (st) return st;
+    graf_dtype dt = x->dtype;
+    if ((st = check(ctx, op, x, "x", 4, dt)) || (st = check(ctx, op, weight, "weight", 4, dt)) ||
+        (st = check(ctx, op, y, "y", 4, dt)) || (bias && (st = check(ctx, op, bias, "bias", 1, dt))))
+        return st;
+    size_t ys[4];
+    graf_conv2d_params cp;
+    if ((st = transpose_prologue(ctx, op, x, weight, params, ys, &cp))) return st;
+    if ((st = check_shape(ctx, op, y, "y", ys[0], ys[1], ys[2], ys[3]))) return st;
+    if (bias && (st = check_shape(ctx, op, bias, "bias", ys[1], 0, 0, 0))) return st;
+    return backward_input_impl(op, ctx, x, weight, bias, y, &cp, workspace, ev);
+}
+
+graf_status graf_conv_transpose2d_backward_input(graf_context *ctx, const graf_tensor *dy,
+                                                 const graf_tensor *weight, const graf_tensor *dx,
+                                                 const graf_conv_transpose2d_params *params,
+                                                 const graf_tensor *workspace, cl_event *ev)
+{
+    const char *op = "conv_transpose2d_backward_input";
+    if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
+    graf_status st = graf_tensor_validate(ctx, dy, "dy");
+    if (st) return st;
+    graf_dtype dt = dy->dtype;
+    if ((st = check(ctx, op, dy, "dy", 4, dt)) || (st = check(ctx, op, weight, "weight", 4, dt)) ||
+        (st = check(ctx, op, dx, "dx", 4, dt)))
+        return st;
+    size_t ys[4];
+    graf_conv2d_params cp;
+    if ((st = transpose_prologue(ctx, op, dx, weight, params, ys, &cp))) return st;
+    if ((st = check_shape(ctx, op, dy, "dy", ys[0], ys[1], ys[2], ys[3]))) return st;
+    return forward_impl(op, ctx, dy, weight, NULL, dx, &cp, workspace, ev);
+}
+
+graf_status graf_conv_transpose2d_backward_weight(graf_context *ctx, const graf_tensor *x,
+                                                  const graf_tensor *dy, const graf_tensor *dw,
+                                                  const graf_tensor *db,
+                                                  const graf_conv_transpose2d_params *params,
+                                                  const graf_tensor *workspace, cl_event *ev)
+{
+    const char *op = "conv_transpose2d_backward_weight";
+    if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
+    graf_status st = graf_tensor_validate(ctx, x, "x");
+    if (st) return st;
+    graf_dtype dt = x->dtype;
+    if ((st = check(ctx, op, x, "x", 4, dt)) || (st = check(ctx, op, dy, "dy", 4, dt)) ||
+        (st = check(ctx, op, dw, "dw", 4, dt)) || (db && (st = check(ctx, op, db, "db", 1, dt))))
+        return st;
+    size_t ys[4];
+    graf_conv2d_params cp;
+    if ((st = transpose_prologue(ctx, op, x, dw, params, ys, &cp))) return st;
+    if ((st = check_shape(ctx, op, dy, "dy", ys[0], ys[1], ys[2], ys[3]))) return st;
+    if (db && (st = check_shape(ctx, op, db, "db", ys[1], 0, 0, 0))) return st;
+    /* conv2d's weight gradient with x and dy swapped; db sums this op's dy
+     * (C2 channels), not the conv2d's "dy" (x). */
+    return backward_weight_impl(op, ctx, dy, x, dw, db, dy, &cp, workspace, ev);
 }
