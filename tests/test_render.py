@@ -45,7 +45,7 @@ def _poses(rng, n, radius):
                      for _ in range(n)]).astype(np.float32)
 
 
-def _render(tmp, ckpt, z, poses, size, fov, near, far, samples, *extra, check=True):
+def _render(tmp, ckpt, z, poses, size, fov, near, far, samples, *extra, check=True, env_extra=None):
     zp, pp, out = str(tmp / "z.npy"), str(tmp / "poses.npy"), str(tmp / "out.npy")
     np.save(zp, z)
     np.save(pp, poses)
@@ -55,6 +55,7 @@ def _render(tmp, ckpt, z, poses, size, fov, near, far, samples, *extra, check=Tr
     # meson test sets MALLOC_PERTURB_, which makes every malloc'd byte resident
     # (PoCL's compiler allocates a lot): peak memory is measured without it.
     env = {k: v for k, v in os.environ.items() if k != "MALLOC_PERTURB_"}
+    env.update(env_extra or {})
     r = subprocess.run(args, capture_output=True, text=True, env=env)
     if check:
         assert r.returncode == 0, r.stderr
@@ -101,6 +102,29 @@ def test_render_equals_torch(tmp_path, oracle, white):
     for name, got, w in zip(("rgb", "depth", "acc"), (rgb, depth, acc), want):
         # The issue's bar: 1e-4 (float32 through an MLP, against float64 torch).
         # Depth is Σ w·z with z up to 12.5, so its bound scales with far.
+        _assert_close(name, got, w, want[3], 1e-4 * (12.5 if name == "depth" else 1.0), oracle.seed)
+
+
+def test_render_fast_math_equals_torch(tmp_path, oracle):
+    """--fast-math (graf_context_set_fast_math: every kernel built with native
+    exp/log and -cl-fast-relaxed-math) still meets the render bar: in GRAF's
+    range the fast positional encoding and exp are within ~1e-7
+    (docs/accuracy-vs-time.md), far below 1e-4. The build log (level 3)
+    shows that every program was built with the fast-math flags."""
+    spec = SMALL
+    net = _net(spec, oracle.seed)
+    ckpt = str(tmp_path / "g.safetensors")
+    _save(net, ckpt)
+    z = oracle.randn(2, spec["z_shape"] + spec["z_app"]).astype(np.float32)
+    poses = _poses(oracle.rng, 2, 10.0)
+    args = (12, 30.0, 7.5, 12.5, 24)
+    r = _render(tmp_path, ckpt, z, poses, *args, "--white-bkgd", "--fast-math",
+                env_extra={"GRAF_CL_LOG_LEVEL": "3"})
+    builds = [line for line in r.stderr.splitlines() if "-cl-std=" in line]
+    assert builds and all("-DGRAF_FAST_MATH=1 -cl-fast-relaxed-math" in line for line in builds), r.stderr
+    rgb, depth, acc = (np.load(str(tmp_path / f)) for f in ("out.npy", "depth.npy", "acc.npy"))
+    want = _torch_render(net, z, poses, *args, spec, white=True)
+    for name, got, w in zip(("rgb", "depth", "acc"), (rgb, depth, acc), want):
         _assert_close(name, got, w, want[3], 1e-4 * (12.5 if name == "depth" else 1.0), oracle.seed)
 
 

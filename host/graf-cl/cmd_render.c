@@ -3,7 +3,7 @@
  * graf-cl render --checkpoint C.safetensors --z Z.npy --poses P.npy --size S
  *   --fov DEG --near N --far F --samples K [--importance M]
  *   [--white-bkgd | --no-white-bkgd] [--config CFG.yaml] --out OUT.npy
- *   [--depth D.npy] [--acc A.npy] [--png DIR] [--chunk RAYS]
+ *   [--depth D.npy] [--acc A.npy] [--png DIR] [--chunk RAYS] [--fast-math]
  *
  * Z: float32 [B, z_dim]; P: float32 [B, 3, 4] or [B, 4, 4] camera-to-world.
  * OUT: float32 [B, S, S, 3] in [0, 1]; depth and acc float32 [B, S, S].
@@ -27,6 +27,7 @@ typedef struct render_args {
     long size, samples, importance, chunk;
     double fov, near, far;
     int white; /* -1: from config / default */
+    int fast_math; /* graf_context_set_fast_math: native exp/log, relaxed maths */
     int have_size, have_fov, have_near, have_far, have_samples, have_importance;
     /* shapes a --config states (0: not stated); the checkpoint must agree */
     unsigned want_depth, want_width, want_z, want_app;
@@ -72,6 +73,7 @@ static int parse_args(int argc, char **argv, render_args *a)
         const char *f = argv[i];
         if (!strcmp(f, "--white-bkgd")) { a->white = 1; continue; }
         if (!strcmp(f, "--no-white-bkgd")) { a->white = 0; continue; }
+        if (!strcmp(f, "--fast-math")) { a->fast_math = 1; continue; }
         if (i + 1 >= argc) return fail("%s needs a value", f);
         const char *v = argv[++i];
         int rc = 0;
@@ -193,7 +195,8 @@ int cmd_render(int argc, char **argv)
     if (argc > 1 && (!strcmp(argv[1], "--help") || !strcmp(argv[1], "-h"))) {
         printf("usage: graf-cl render --checkpoint C.safetensors --z Z.npy --poses P.npy --size S --fov DEG\n"
                "       --near N --far F --samples K [--importance M] [--white-bkgd | --no-white-bkgd]\n"
-               "       [--config CFG.yaml] --out OUT.npy [--depth D.npy] [--acc A.npy] [--png DIR] [--chunk RAYS]\n");
+               "       [--config CFG.yaml] --out OUT.npy [--depth D.npy] [--acc A.npy] [--png DIR] [--chunk RAYS]\n"
+               "       [--fast-math]   (every kernel built with fast math: docs/accuracy-vs-time.md)\n");
         return 0;
     }
     render_args a;
@@ -256,6 +259,7 @@ int cmd_render(int argc, char **argv)
 
     graf_status s = graf_context_create_default(NULL, &ctx);
     if (s) { rc = fail("no OpenCL device (%s)", graf_status_string(s)); goto done; }
+    graf_context_set_fast_math(ctx, a.fast_math);
     if ((s = graf_generator_create(ctx, &cfg, &g))) { rc = fail("%s", graf_context_last_error(ctx)); goto done; }
     if (graf_generator_load(g, st, prefix, err, sizeof err)) { rc = fail("--checkpoint: %s", err); goto done; }
 

@@ -90,6 +90,13 @@ cl_device_id graf_context_device(const graf_context *ctx) { return ctx ? ctx->de
 cl_command_queue graf_context_queue(const graf_context *ctx) { return ctx ? ctx->queue : NULL; }
 const char *graf_context_last_error(const graf_context *ctx) { return ctx ? ctx->last_error : ""; }
 
+void graf_context_set_fast_math(graf_context *ctx, int on)
+{
+    if (ctx) ctx->fast_math = on != 0;
+}
+
+int graf_context_fast_math(const graf_context *ctx) { return ctx ? ctx->fast_math : 0; }
+
 graf_status graf_context_finish(graf_context *ctx)
 {
     if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "graf_context_finish: ctx is NULL");

@@ -29,6 +29,7 @@ struct graf_context {
     cl_device_id device;
     cl_command_queue queue;
     int device_has_fp64;
+    int fast_math;          /* graf_context_set_fast_math: ORed into every build */
     graf_program *programs; /* the program cache, a short list */
     char last_error[1024];
 };

@@ -209,9 +209,11 @@ graf_status graf_program_get(graf_context *ctx, const char *family,
                          "kernel family '%s': float64 requested but the device has no cl_khr_fp64",
                          family);
 
+    graf_build_options o = *options;
+    if (ctx->fast_math) o.fast_math = 1;
     char opts[1024];
     size_t needed = 0;
-    graf_status st = graf_build_options_string(options, opts, sizeof opts, &needed);
+    graf_status st = graf_build_options_string(&o, opts, sizeof opts, &needed);
     if (st != GRAF_SUCCESS) return graf_fail(ctx, st, "kernel family '%s': bad build options", family);
     if (needed >= sizeof opts)
         return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "build options longer than %zu",

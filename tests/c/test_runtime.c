@@ -3,6 +3,8 @@
  * overflow, and kernels that do not build. */
 #include "check.h"
 
+#include <math.h>
+
 #include <stdint.h>
 #include <string.h>
 #include <unistd.h>
@@ -211,6 +213,39 @@ static void test_cache_and_kernels(graf_context *ctx)
     CHECK(n >= 2);
 }
 
+/* graf_context_set_fast_math reaches every build, also an op's own. */
+static void test_context_fast_math(graf_context *ctx)
+{
+    CHECK(graf_context_fast_math(ctx) == 0);
+    graf_build_options o = graf_build_options_default();
+    graf_program *plain = NULL, *fast = NULL;
+    CHECK_STATUS(graf_program_get(ctx, "activations", &o, &plain), GRAF_SUCCESS);
+    graf_context_set_fast_math(ctx, 1);
+    CHECK(graf_context_fast_math(ctx) == 1);
+    CHECK_STATUS(graf_program_get(ctx, "activations", &o, &fast), GRAF_SUCCESS);
+    CHECK(fast != plain);
+    CHECK(strstr(graf_program_options(fast), "-DGRAF_FAST_MATH=1 -cl-fast-relaxed-math") != NULL);
+    CHECK(strstr(graf_program_options(plain), "FAST_MATH") == NULL);
+    /* an op that builds its own options (instance norm) runs a fast build and
+     * still computes y = (x - mean) * rstd */
+    cl_int e;
+    float x[8] = {1, 2, 3, 4, 5, 6, 7, 8}, y[8], mr[2];
+    cl_mem bx = clCreateBuffer(graf_context_cl_context(ctx), CL_MEM_READ_WRITE | CL_MEM_COPY_HOST_PTR,
+                               sizeof x, x, &e);
+    cl_mem by = clCreateBuffer(graf_context_cl_context(ctx), CL_MEM_READ_WRITE, sizeof y, NULL, &e);
+    cl_mem bm = clCreateBuffer(graf_context_cl_context(ctx), CL_MEM_READ_WRITE, sizeof mr, NULL, &e);
+    cl_mem br = clCreateBuffer(graf_context_cl_context(ctx), CL_MEM_READ_WRITE, sizeof mr, NULL, &e);
+    graf_tensor tx = {bx, 0, GRAF_DTYPE_FLOAT32, 3, {1, 1, 8, 0}, {0}}; /* one plane of 8 */
+    graf_tensor ty = tx;
+    ty.buffer = by;
+    graf_tensor tm = graf_tensor_1d(bm, 0, GRAF_DTYPE_FLOAT32, 1), tr = graf_tensor_1d(br, 0, GRAF_DTYPE_FLOAT32, 1);
+    CHECK_STATUS(graf_instance_norm_forward(ctx, 1e-5, &tx, &ty, &tm, &tr, NULL), GRAF_SUCCESS);
+    clEnqueueReadBuffer(graf_context_queue(ctx), by, CL_TRUE, 0, sizeof y, y, 0, NULL, NULL);
+    for (int i = 0; i < 8; ++i) CHECK(fabs(y[i] - (x[i] - 4.5) / sqrt(5.25 + 1e-5)) < 1e-5);
+    clReleaseMemObject(bx), clReleaseMemObject(by), clReleaseMemObject(bm), clReleaseMemObject(br);
+    graf_context_set_fast_math(ctx, 0);
+}
+
 int main(void)
 {
     test_status_strings();
@@ -220,6 +255,7 @@ int main(void)
     test_selector();
     test_descriptors(ctx);
     test_cache_and_kernels(ctx);
+    test_context_fast_math(ctx);
     graf_context_release(ctx);
     test_build_failure();
     return check_report("test_runtime");

@@ -79,6 +79,15 @@ GRAF_API cl_command_queue graf_context_queue(const graf_context *ctx);
 GRAF_API graf_status graf_context_finish(graf_context *ctx);
 /* "" when nothing went wrong yet; the newest error otherwise. */
 GRAF_API const char *graf_context_last_error(const graf_context *ctx);
+/* Fast math for every kernel this context builds from now on: on = 1 ORs
+ * fast_math (GRAF_FAST_MATH: native exp/log, -cl-fast-relaxed-math) into the
+ * build options of every op and graf_program_get call, including the ops
+ * that choose their options themselves (conv, mlp, norm, ...), so a C
+ * program can measure what accuracy costs (docs/accuracy-vs-time.md).
+ * 0 (the default) leaves each op's own choice. Programs already built stay
+ * cached; fast builds are separate cache entries. */
+GRAF_API void graf_context_set_fast_math(graf_context *ctx, int on);
+GRAF_API int graf_context_fast_math(const graf_context *ctx);
 
 /* Calls fn once per device of every platform, in selector order.
  * Returns GRAF_ERROR_NO_PLATFORM when there is none. */
