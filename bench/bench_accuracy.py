@@ -73,6 +73,7 @@ import pygraf_cl.rays as rays  # noqa: E402
 import pygraf_cl.sampling as smp  # noqa: E402
 import pygraf_cl.spectral_norm as spn  # noqa: E402
 from pygraf_cl.options import BuildOptions  # noqa: E402
+from pygraf_cl import program  # noqa: E402
 from pygraf_cl.program import default_queue  # noqa: E402
 from test_compositing import composite_ref  # noqa: E402
 from test_encoding import posenc_ref  # noqa: E402
@@ -84,8 +85,7 @@ F32, F64 = np.dtype(np.float32), np.dtype(np.float64)
 # ------------------------------------------------------------ fast math forcing
 _FORCE = {"on": False}
 _to_string = BuildOptions.to_string
-_MEMO_MODULES = (conv, norm, spn)  # modules that memoise kernels keyed by BuildOptions
-_memos = {}
+_memos = {}  # flag -> program.cached_kernel's memo for that flag
 
 
 def _forced_to_string(self):
@@ -99,23 +99,18 @@ BuildOptions.to_string = _forced_to_string
 
 @contextlib.contextmanager
 def force_fast_math(on):
-    """Builds every kernel with GRAF_FAST_MATH inside the block. The modules'
-    own kernel memos are keyed by BuildOptions (which does not change), so
-    each flag value gets its own memo dict."""
+    """Builds every kernel with GRAF_FAST_MATH inside the block.
+    program.cached_kernel's memo is keyed by BuildOptions (which does not
+    change), so each flag value gets its own memo dict."""
     prev = _FORCE["on"]
-
-    def swap(flag):
-        _FORCE["on"] = flag
-        for m in _MEMO_MODULES:
-            _memos.setdefault((m.__name__, prev), m._kernels)
-            m._kernels = _memos.setdefault((m.__name__, flag), {})
-    swap(on)
+    _memos[prev] = program._fast
+    program._fast = _memos.setdefault(on, {})
+    _FORCE["on"] = on
     try:
         yield
     finally:
-        for m in _MEMO_MODULES:
-            _memos[(m.__name__, on)] = m._kernels
-            m._kernels = _memos.setdefault((m.__name__, prev), {})
+        _memos[on] = program._fast
+        program._fast = _memos[prev]
         _FORCE["on"] = prev
 
 

@@ -18,19 +18,12 @@
  * K + dmean rounds to the ulp of the mean, which on planes with mean 1e3 and
  * spread 1e-2 cost y 1e-3 of its scale (against 1e-7) and rstd 71 ulps (PoCL
  * 3.1, LLVM 15; backward and second-order came out bit-identical to plain
- * math). Every function here starts with NORM_KEEP_ORDER, the pragma
- * graf_kahan_add uses, so the written order holds in all three kernels;
- * FMA contraction and fast math's other flags stay. 1/sqrt stays as
+ * math). Every function here starts with GRAF_KEEP_FP_ORDER (graf_common.clh,
+ * as graf_kahan_add), so the written order holds in all three kernels. 1/sqrt stays as
  * written: it runs once per plane, so native_rsqrt would buy nothing
  * (fast math's 1/sqrt measured within 2 ulps).
  */
 #include "graf_common.clh"
-
-#if defined(__clang__)
-#define NORM_KEEP_ORDER _Pragma("clang fp reassociate(off)")
-#else
-#define NORM_KEEP_ORDER
-#endif
 
 #if GRAF_DTYPE == 1
 #define NORM_VW 8
@@ -39,7 +32,7 @@ typedef double8 normv;
 #define NORM_VSTORE vstore8
 inline real norm_hsum(const normv v)
 {
-    NORM_KEEP_ORDER
+    GRAF_KEEP_FP_ORDER
     const double4 a = v.lo + v.hi;
     const double2 b = a.lo + a.hi;
     return b.s0 + b.s1;
@@ -51,7 +44,7 @@ typedef float16 normv;
 #define NORM_VSTORE vstore16
 inline real norm_hsum(const normv v)
 {
-    NORM_KEEP_ORDER
+    GRAF_KEEP_FP_ORDER
     const float8 a = v.lo + v.hi;
     const float4 b = a.lo + a.hi;
     const float2 c = b.lo + b.hi;
@@ -66,7 +59,7 @@ __kernel void instance_norm_forward(const uint planes, const uint hw, const real
                                     __global real *mean, const ulong mean_off,
                                     __global real *rstd, const ulong rstd_off)
 {
-    NORM_KEEP_ORDER
+    GRAF_KEEP_FP_ORDER
     const uint p = get_global_id(0);
     if (p >= planes) return;
     __global const real *xp = x + x_off + (ulong)p * hw;
@@ -110,7 +103,7 @@ __kernel void instance_norm_backward(const uint planes, const uint hw,
                                      __global const real *dy, const ulong dy_off,
                                      __global real *dx, const ulong dx_off)
 {
-    NORM_KEEP_ORDER
+    GRAF_KEEP_FP_ORDER
     const uint p = get_global_id(0);
     if (p >= planes) return;
     __global const real *xp = x + x_off + (ulong)p * hw;
@@ -172,7 +165,7 @@ __kernel void instance_norm_second_order(const uint planes, const uint hw, const
                                          __global const real *abar, const ulong abar_off,
                                          __global real *out, const ulong out_off)
 {
-    NORM_KEEP_ORDER
+    GRAF_KEEP_FP_ORDER
     const uint pl = get_global_id(0);
     if (pl >= planes) return;
     const ulong base = (ulong)pl * hw;

@@ -23,28 +23,13 @@ import pyopencl as cl
 import pyopencl.array as cla
 
 from .options import BuildOptions
-from .program import TypedKernel, buffer_and_offset, get_program, kernel_dir, round_up
+from .program import buffer_and_offset, cached_kernel, round_up
 
 PACK_WG = 64  # local size of the packing kernels (as host/src/ops/conv.c)
 TILE_WG = 16  # local size (along dim 1) of the register-tile packing kernels
 DEFAULT_WG_X = 4
 COLS_WG = 16  # local size (dim 0) of conv2d_pack_cols
 MAX_INDEX = 2**32 - 1  # the kernels index with 32-bit unsigned integers
-
-_kernels = {}
-
-
-def _get_kernel(context, name, options):
-    """A program.TypedKernel, memoised per (context, kernel folder, name, options):
-    program.get_kernel re-reads and re-scans the source on every call (about
-    1 ms for conv.cl), which would dominate small layers."""
-    key = (context.int_ptr, kernel_dir(), name, options)
-    k = _kernels.get(key)
-    if k is None:
-        prog = get_program(context, "conv", options)
-        k = _kernels[key] = TypedKernel(cl.Kernel(prog, name))
-    return k
-
 
 def vector_width(dtype):
     return 8 if np.dtype(dtype) == np.float64 else 16
@@ -291,16 +276,16 @@ def _pack_nhwc(queue, opts, src, C, H, W, Hp, Wp, Cp, pt, pl, N, dst):
     vw = 8 if np.dtype(opts.dtype) == np.float64 else 16
     if C < vw:
         pixels = N * Hp * Wp
-        k = _get_kernel(queue.context, "conv2d_pack_nhwc", opts)
+        k = cached_kernel(queue.context, "conv", "conv2d_pack_nhwc", opts)
         k(queue, (round_up(pixels, PACK_WG),), (PACK_WG,), *_u(pixels, C, H, W, Hp, Wp, Cp, pt, pl),
           *src, *dst)
         return
-    k = _get_kernel(queue.context, "conv2d_pack_nhwc_tiles", opts)
+    k = cached_kernel(queue.context, "conv", "conv2d_pack_nhwc_tiles", opts)
     k(queue, (-(-C // vw), round_up(-(-(H * W) // vw), TILE_WG), N), (1, TILE_WG, 1),
       *_u(C, H, W, Hp, Wp, Cp, pt, pl), *src, *dst)
     if (Hp, Wp, Cp, pt, pl) != (H, W, C, 0, 0):
         pixels = N * Hp * Wp
-        k = _get_kernel(queue.context, "conv2d_pack_nhwc_fill", opts)
+        k = cached_kernel(queue.context, "conv", "conv2d_pack_nhwc_fill", opts)
         k(queue, (round_up(pixels, PACK_WG),), (PACK_WG,), *_u(pixels, C, H, W, Hp, Wp, Cp, pt, pl),
           *dst)
 
@@ -309,7 +294,7 @@ def _pack_weight(queue, opts, name, w, g, lanes_padded, others, dst):
     """A weight panel: work-items of CONV_VW lanes x one other channel, the
     work-group along dim 1 (PoCL then does not try to vectorise the kernel's
     vector code across work-items)."""
-    k = _get_kernel(queue.context, name, opts)
+    k = cached_kernel(queue.context, "conv", name, opts)
     k(queue, (lanes_padded // g.vw, round_up(others, PACK_WG)), (1, PACK_WG),
       *_u(g.Cout, g.Cin, g.KH, g.KW, lanes_padded), *buffer_and_offset(w, "weight"), *dst)
 
@@ -331,7 +316,7 @@ def conv2d_forward(x, weight, bias=None, stride=1, padding=0, out=None, workspac
                g.N, xp)
     _pack_weight(q, opts, "conv2d_pack_weight_forward", weight, g, g.cout_blocks * g.tile_m, g.Cin,
                  wp)
-    k = _get_kernel(q.context, "conv2d_forward", opts)
+    k = cached_kernel(q.context, "conv", "conv2d_forward", opts)
     P = g.N * g.OH * g.OW
     gx = round_up(-(-P // g.tile_n), g.wg_x)
     b = buffer_and_offset(bias, "bias") if bias is not None else (None, np.uint64(0))
@@ -366,13 +351,13 @@ def _backward_input(dy, weight, x_shape, stride, padding, out, workspace, tile, 
     dyp, wd = _parts(ws, g, "backward_input")
     if g.dx_rows:
         rows = g.N * g.Cout * g.OHp
-        kp = _get_kernel(q.context, "conv2d_pack_nchw", opts)
+        kp = cached_kernel(q.context, "conv", "conv2d_pack_nchw", opts)
         kp(q, (round_up(rows, PACK_WG),), (PACK_WG,), *_u(rows, g.OH, g.OW, g.OHp, g.OWq, g.PT, g.PL),
            *buffer_and_offset(dy, "dy"), *dyp)
         hc = -(-g.H // g.sh)
         nrb = -(-hc // (g.tile_m // g.vw))
         total = g.sh * g.sw * g.N * nrb * g.col_blocks
-        k = _get_kernel(q.context, "conv2d_backward_input_rows", opts)
+        k = cached_kernel(q.context, "conv", "conv2d_backward_input_rows", opts)
         k(q, (round_up(total, g.wg_x), -(-g.Cin // g.tile_n)), (g.wg_x, 1),
           *_u(g.N, g.Cin, g.H, g.W, g.Cout, g.OHp, g.OWq, g.KH, g.KW, g.sh, g.sw, g.ph, g.pw,
               g.PT, g.PL, hc, nrb, g.col_blocks, bias is not None),
@@ -384,7 +369,7 @@ def _backward_input(dy, weight, x_shape, stride, padding, out, workspace, tile, 
                  wd)
     hc, wc = -(-g.H // g.sh), -(-g.W // g.sw)
     nqb = -(-(g.N * hc * wc) // g.tile_n)  # tiles of tile_n pixels per phase class
-    k = _get_kernel(q.context, "conv2d_backward_input", opts)
+    k = cached_kernel(q.context, "conv", "conv2d_backward_input", opts)
     k(q, (round_up(g.sh * g.sw * nqb, g.wg_x), g.cin_blocks), (g.wg_x, 1),
       *_u(g.N, g.Cin, g.H, g.W, g.Cout, g.OHp, g.OWp, g.KH, g.KW, g.sh, g.sw, g.ph, g.pw,
           g.PT, g.PL, hc, wc, nqb, bias is not None),
@@ -415,16 +400,16 @@ def _backward_weight(x, dy, w_shape, stride, padding, out, bias_out, bias_of, wo
     ws = _workspace(q, g, "backward_weight", dtype, workspace)
     cols, _ = _parts(ws, g, "backward_weight")
     taps = g.KH * g.KW
-    kp = _get_kernel(q.context, "conv2d_pack_cols", opts)
+    kp = cached_kernel(q.context, "conv", "conv2d_pack_cols", opts)
     kp(q, (round_up(-(-g.Kp // taps), COLS_WG), g.N * g.OH), (COLS_WG, 1),
        *_u(g.N, g.Cin, g.H, g.W, g.OH, g.OW, g.KH, g.KW, g.sh, g.sw, g.ph, g.pw, g.Kp),
        *buffer_and_offset(x, "x"), *cols)
-    k = _get_kernel(q.context, "conv2d_backward_weight", opts)
+    k = cached_kernel(q.context, "conv", "conv2d_backward_weight", opts)
     k(q, (round_up(-(-g.Cout // g.tile_n), g.wg_x), g.Kp // g.tile_m), (g.wg_x, 1),
       *_u(g.N, g.Cout, g.OH * g.OW, g.Cin * taps, g.Kp), *cols, *buffer_and_offset(dy, "dy"),
       *buffer_and_offset(out, "dw"))
     if bias_out is not None:
-        kb = _get_kernel(q.context, "conv2d_backward_bias", opts)
+        kb = cached_kernel(q.context, "conv", "conv2d_backward_bias", opts)
         Nb, Cb, Hb, Wb = bias_of.shape
         kb(q, (round_up(Cb, PACK_WG),), (PACK_WG,), *_u(Nb, Cb, Hb * Wb),
            *buffer_and_offset(bias_of, "dy"), *buffer_and_offset(bias_out, "db"))

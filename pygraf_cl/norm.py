@@ -12,24 +12,10 @@ import numpy as np
 import pyopencl.array as cla
 
 from .options import BuildOptions
-from .program import buffer_and_offset, get_kernel, kernel_dir, real, round_up
+from .program import buffer_and_offset, cached_kernel, real, round_up
 
 WG = 8  # local size of both kernels (as host/src/ops/norm.c)
 EPS = 1e-5
-
-_kernels = {}
-
-
-def _get_kernel(context, name, options):
-    """program.get_kernel, memoised per (context, kernel folder, name, options):
-    skips get_kernel's check that the source files are unchanged (~20 us a
-    call, against layers of well under a millisecond)."""
-    key = (context.int_ptr, kernel_dir(), name, options)
-    k = _kernels.get(key)
-    if k is None:
-        k = _kernels[key] = get_kernel(context, "norm", name, options)
-    return k
-
 
 def _options(options, dtype):
     """The caller's BuildOptions (fast_math; tiles and features are unused by
@@ -77,7 +63,7 @@ def instance_norm_forward(x, eps=EPS, out=None, mean=None, rstd=None, options=No
     _check(out, "y", x.shape, dt)
     _check(mean, "mean", x.shape[:2], dt)
     _check(rstd, "rstd", x.shape[:2], dt)
-    k = _get_kernel(x.context, "instance_norm_forward", _options(options, dt))
+    k = cached_kernel(x.context, "norm", "instance_norm_forward", _options(options, dt))
     k(q, (round_up(planes, WG),), (WG,), np.uint32(planes), np.uint32(hw), real(dt, eps),
       *buffer_and_offset(x, "x"), *buffer_and_offset(out, "y"),
       *buffer_and_offset(mean, "mean"), *buffer_and_offset(rstd, "rstd"))
@@ -93,7 +79,7 @@ def instance_norm_backward(x, mean, rstd, dy, out=None, options=None):
     _check(dy, "dy", x.shape, dt)
     out = cla.empty_like(x) if out is None else out
     _check(out, "dx", x.shape, dt)
-    k = _get_kernel(x.context, "instance_norm_backward", _options(options, dt))
+    k = cached_kernel(x.context, "norm", "instance_norm_backward", _options(options, dt))
     k(x.queue, (round_up(planes, WG),), (WG,), np.uint32(planes), np.uint32(hw),
       *buffer_and_offset(x, "x"), *buffer_and_offset(mean, "mean"),
       *buffer_and_offset(rstd, "rstd"), *buffer_and_offset(dy, "dy"), *buffer_and_offset(out, "dx"))
@@ -130,7 +116,7 @@ def instance_norm_second_order(y, rstd, hdot, ydot, a, abar, out=None, accumulat
     for name, t in dict(y=y, rstd=rstd, **ins).items():
         if _overlaps(out, t):
             raise ValueError(f"instance_norm_second_order: 'out' overlaps '{name}'")
-    k = _get_kernel(y.context, "instance_norm_second_order", _options(options, dt))
+    k = cached_kernel(y.context, "norm", "instance_norm_second_order", _options(options, dt))
     k(y.queue, (round_up(planes, WG),), (WG,), np.uint32(planes), np.uint32(hw),
       np.int32(1 if accumulate else 0), *buffer_and_offset(y, "y"), *buffer_and_offset(rstd, "rstd"),
       *buffer_and_offset(hdot, "hdot"), *buffer_and_offset(ydot, "ydot"), *buffer_and_offset(a, "a"),

@@ -174,6 +174,22 @@ def get_kernel(context, family, name, options=BuildOptions()):
     return entry[1]
 
 
+_fast = {}
+
+
+def cached_kernel(context, family, name, options=BuildOptions()):
+    """get_kernel, memoised per (context, kernel folder, family, name,
+    options) without get_kernel's check that the source files are unchanged
+    (~20 us a call: it stat()s them), for the small, frequent launches of the
+    layer wrappers. A changed kernel folder (kernel_dir_override, as the
+    planted-kernel tests use) is a new key."""
+    key = (context.int_ptr, kernel_dir(), family, name, options)
+    k = _fast.get(key)
+    if k is None:
+        k = _fast[key] = get_kernel(context, family, name, options)
+    return k
+
+
 def default_queue(selector=None):
     """A queue on the device $GRAF_CL_DEVICE selects (same grammar as C:
     "P:D", indices or case-insensitive name substrings), else the first."""

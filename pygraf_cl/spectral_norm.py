@@ -17,24 +17,10 @@ import numpy as np
 import pyopencl.array as cla
 
 from .options import BuildOptions
-from .program import buffer_and_offset, get_kernel, kernel_dir, real, round_up
+from .program import buffer_and_offset, cached_kernel, real, round_up
 
 WG = 8  # local size of the parallel kernels (as host/src/ops/spectral_norm.c)
 EPS = 1e-12
-
-_kernels = {}
-
-
-def _get_kernel(context, name, options):
-    """program.get_kernel, memoised per (context, kernel folder, name, options):
-    get_kernel re-reads and re-scans the source on every call (about 1 ms for
-    spectral_norm.cl), which would dominate small layers."""
-    key = (context.int_ptr, kernel_dir(), name, options)
-    k = _kernels.get(key)
-    if k is None:
-        k = _kernels[key] = get_kernel(context, "spectral_norm", name, options)
-    return k
-
 
 def vector_width(dtype):
     return 8 if np.dtype(dtype) == np.float64 else 16
@@ -60,7 +46,7 @@ def _check(a, name, n, dtype):
 
 
 def _k(w, name):
-    return _get_kernel(w.context, name, BuildOptions(dtype=w.dtype, wg_x=WG))
+    return cached_kernel(w.context, "spectral_norm", name, BuildOptions(dtype=w.dtype, wg_x=WG))
 
 
 def _forward(w, u, v, update, eps, out, sigma, workspace):
