@@ -76,4 +76,8 @@
 #include "graf_cl/generator.h"
 #include "graf_cl/discriminator.h"
 
+/* Training: image-folder datasets and GRAF's D/G loop. */
+#include "graf_cl/image_folder.h"
+#include "graf_cl/trainer.h"
+
 #endif /* GRAF_CL_H */

@@ -83,6 +83,7 @@ const char *graf_status_string(graf_status status)
     case GRAF_ERROR_PARSE: return "GRAF_ERROR_PARSE";
     case GRAF_ERROR_MISSING: return "GRAF_ERROR_MISSING";
     case GRAF_ERROR_CONFIG: return "GRAF_ERROR_CONFIG";
+    case GRAF_ERROR_NUMERIC: return "GRAF_ERROR_NUMERIC";
     /* The OpenCL codes a library user meets most; the rest get a generic name. */
     case CL_DEVICE_NOT_FOUND: return "CL_DEVICE_NOT_FOUND";
     case CL_DEVICE_NOT_AVAILABLE: return "CL_DEVICE_NOT_AVAILABLE";

@@ -43,7 +43,8 @@ typedef enum graf_status {
     GRAF_ERROR_IO = -2101,               /* cannot open, read or write a file */
     GRAF_ERROR_PARSE = -2102,            /* a file's contents are malformed   */
     GRAF_ERROR_MISSING = -2103,          /* a required tensor or key is absent */
-    GRAF_ERROR_CONFIG = -2104            /* a configuration value is invalid  */
+    GRAF_ERROR_CONFIG = -2104,           /* a configuration value is invalid  */
+    GRAF_ERROR_NUMERIC = -2105           /* a loss or gradient became NaN/Inf */
 } graf_status;
 
 /* A short, constant name for any status, OpenCL codes included. */
