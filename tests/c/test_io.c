@@ -154,6 +154,130 @@ static void test_safetensors_malformed(void)
     unlink(path);
 }
 
+/* A safetensors file from raw header bytes (any length, NULs allowed) and
+ * data_len zero data bytes; returns the load status, err holds the message. */
+static graf_status load_raw(const char *header, size_t header_len, size_t data_len, char *err, size_t err_len)
+{
+    char path[512];
+    path_in(path, sizeof path, "raw.safetensors");
+    size_t n = 8 + header_len + data_len;
+    unsigned char *buf = calloc(1, n);
+    for (int i = 0; i < 8; ++i) buf[i] = (unsigned char)((uint64_t)header_len >> (8 * i));
+    memcpy(buf + 8, header, header_len);
+    write_bytes(path, buf, n);
+    free(buf);
+    graf_safetensors *st = NULL;
+    err[0] = '\0';
+    graf_status s = graf_safetensors_load(path, &st, err, err_len);
+    CHECK((s == GRAF_SUCCESS) == (st != NULL));
+    graf_safetensors_free(st);
+    unlink(path);
+    return s;
+}
+
+static void expect_raw_refused(const char *header, size_t header_len, size_t data_len, const char *fragment)
+{
+    char err[512];
+    graf_status s = load_raw(header, header_len, data_len, err, sizeof err);
+    if (s != GRAF_ERROR_PARSE || !strstr(err, fragment) || !strstr(err, "raw.safetensors"))
+        fprintf(stderr, "header '%.*s' (+%zu bytes): %s '%s', wanted '%s'\n", (int)header_len, header, data_len,
+                graf_status_string(s), err, fragment);
+    CHECK(s == GRAF_ERROR_PARSE);
+    CHECK(strstr(err, fragment) != NULL);
+    CHECK(strchr(err, '\n') == NULL);
+}
+#define REFUSED(literal, data_len, fragment) expect_raw_refused(literal, sizeof literal - 1, data_len, fragment)
+
+/* Issue 11: what the format forbids is refused, and a second __metadata__
+ * (which once wrote past the end of the metadata arrays) is a duplicate key. */
+static void test_safetensors_forbidden(void)
+{
+    char err[512];
+    /* Valid baselines: the refusals below differ from these in one way each. */
+    const char ok[] = "{\"a\":{\"dtype\":\"U8\",\"shape\":[4],\"data_offsets\":[0,4]},"
+                      "\"b\":{\"dtype\":\"U8\",\"shape\":[0],\"data_offsets\":[4,4]},"
+                      "\"c\":{\"dtype\":\"U8\",\"shape\":[2],\"data_offsets\":[4,6]}}   ";
+    CHECK_STATUS(load_raw(ok, sizeof ok - 1, 6, err, sizeof err), GRAF_SUCCESS);
+    CHECK_STATUS(load_raw("{}", 2, 0, err, sizeof err), GRAF_SUCCESS);
+    const char meta_ok[] = "{\"__metadata__\":{\"a\":\"1\",\"b\":\"2\"}}";
+    CHECK_STATUS(load_raw(meta_ok, sizeof meta_ok - 1, 0, err, sizeof err), GRAF_SUCCESS);
+
+    REFUSED("{\"__metadata__\":{\"a\":\"1\",\"b\":\"2\",\"c\":\"3\"},\"__metadata__\":{\"d\":\"4\"}}", 0,
+            "'__metadata__' appears twice");
+    REFUSED("{\"__metadata__\":{\"a\":\"1\",\"a\":\"2\"}}", 0, "'a' appears twice");
+    REFUSED("{\"a\":{\"dtype\":\"U8\",\"dtype\":\"F32\",\"shape\":[4],\"data_offsets\":[0,4]}}", 4,
+            "'dtype' appears twice");
+    /* After the JSON: spaces are padding, anything else is garbage. */
+    REFUSED("{\"a\":{\"dtype\":\"U8\",\"shape\":[4],\"data_offsets\":[0,4]}}xyz", 4, "after the JSON header");
+    REFUSED("{\"a\":{\"dtype\":\"U8\",\"shape\":[4],\"data_offsets\":[0,4]}}\0\0\0", 4, "NUL");
+    REFUSED("{\"a\":{\"dtype\":\"U8\",\"shape\":[4],\"data_offsets\":[0,4]}}{}", 4, "after the JSON header");
+    REFUSED(" {}", 0, "not a JSON object");
+    /* Not UTF-8: a stray continuation byte, an overlong '/', a surrogate, a cut sequence. */
+    REFUSED("{\"a\x80\":{\"dtype\":\"U8\",\"shape\":[4],\"data_offsets\":[0,4]}}", 4, "not UTF-8");
+    REFUSED("{\"a\xc0\xaf\":{\"dtype\":\"U8\",\"shape\":[4],\"data_offsets\":[0,4]}}", 4, "not UTF-8");
+    REFUSED("{\"a\xed\xa0\x80\":{\"dtype\":\"U8\",\"shape\":[4],\"data_offsets\":[0,4]}}", 4, "not UTF-8");
+    REFUSED("{\"__metadata__\":{\"k\":\"\xe2\x82\"}}", 0, "not UTF-8");
+    REFUSED("{\"a\\u0000b\":{\"dtype\":\"U8\",\"shape\":[4],\"data_offsets\":[0,4]}}", 4, "NUL");
+    const char utf8_ok[] = "{\"\xc3\xa9t\xe2\x82\xac\xf0\x9f\x98\x80\\\\u0000\":{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[0,1]}}";
+    CHECK_STATUS(load_raw(utf8_ok, sizeof utf8_ok - 1, 1, err, sizeof err), GRAF_SUCCESS);
+    /* The data section is exactly the tensors, back to back. */
+    REFUSED("{\"a\":{\"dtype\":\"U8\",\"shape\":[4],\"data_offsets\":[0,4]}}", 5, "1 unused data bytes after");
+    REFUSED("{\"a\":{\"dtype\":\"U8\",\"shape\":[4],\"data_offsets\":[2,6]}}", 6, "2 unused data bytes before tensor 'a'");
+    REFUSED("{\"a\":{\"dtype\":\"U8\",\"shape\":[2],\"data_offsets\":[0,2]},"
+            "\"b\":{\"dtype\":\"U8\",\"shape\":[2],\"data_offsets\":[3,5]}}", 5, "1 unused data bytes before tensor 'b'");
+    REFUSED("{\"__metadata__\":{}}", 3, "3 unused data bytes after");
+    /* Echoed names stay on one line and short. */
+    REFUSED("{\"a\\nb\":{\"dtype\":\"Q\\n7\",\"shape\":[4],\"data_offsets\":[0,4]}}", 4, "'a?b' has unsupported dtype 'Q?7'");
+}
+
+/* 200,000 tensors load in well under the test's time limit (the duplicate
+ * check once compared every pair: minutes), each found by name, and a
+ * duplicate among them is still found. */
+static void test_safetensors_many_tensors(void)
+{
+    enum { N = 200000 };
+    size_t cap = (size_t)N * 96 + 64, len = 0; /* each entry is under 80 bytes */
+    char *h = malloc(cap);
+    len += (size_t)snprintf(h + len, cap - len, "{");
+    for (int i = 0; i < N; ++i)
+        len += (size_t)snprintf(h + len, cap - len, "%s\"t%d\":{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[%d,%d]}",
+                                i ? "," : "", i, i, i + 1);
+    len += (size_t)snprintf(h + len, cap - len, "}");
+    char path[512], err[512];
+    path_in(path, sizeof path, "many.safetensors");
+    size_t n = 8 + len + N;
+    unsigned char *buf = calloc(1, n);
+    for (int i = 0; i < 8; ++i) buf[i] = (unsigned char)((uint64_t)len >> (8 * i));
+    memcpy(buf + 8, h, len);
+    for (int i = 0; i < N; ++i) buf[8 + len + (size_t)i] = (unsigned char)i;
+    write_bytes(path, buf, n);
+    graf_safetensors *st = NULL;
+    CHECK_STATUS(graf_safetensors_load(path, &st, err, sizeof err), GRAF_SUCCESS);
+    CHECK(graf_safetensors_count(st) == N);
+    int found = 0;
+    for (int i = 0; st && i < N; i += 997) {
+        char name[32];
+        snprintf(name, sizeof name, "t%d", i);
+        const graf_file_tensor *t = graf_safetensors_find(st, name);
+        found += t && t->numel == 1 && *(const unsigned char *)t->data == (unsigned char)i;
+    }
+    CHECK(found == (N + 996) / 997);
+    graf_safetensors_free(st);
+    /* Rename the last tensor to the first one's name ("t199999" -> "t0\"   "). */
+    char *last = strstr(h, "\"t199999\"");
+    CHECK(last != NULL);
+    if (last) {
+        memcpy(last, "\"t0\"     ", 9);
+        memcpy(buf + 8, h, len);
+        write_bytes(path, buf, n);
+        CHECK_STATUS(graf_safetensors_load(path, &st, err, sizeof err), GRAF_ERROR_PARSE);
+        CHECK(strstr(err, "'t0' appears twice") != NULL);
+    }
+    free(buf);
+    free(h);
+    unlink(path);
+}
+
 /* A version-1.0 .npy header around dict (plus 8 data bytes), lengths exact. */
 static void write_npy_header(const char *path, const char *dict)
 {
@@ -269,6 +393,8 @@ int main(void)
     test_images();
     test_safetensors_roundtrip();
     test_safetensors_malformed();
+    test_safetensors_forbidden();
+    test_safetensors_many_tensors();
     test_npy();
     test_atomic_write_leaves_no_temp();
     rmdir(dir);

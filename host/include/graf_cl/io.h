@@ -51,6 +51,11 @@ typedef struct graf_file_tensor {
 
 typedef struct graf_safetensors graf_safetensors;
 
+/* Loading follows the format strictly: a UTF-8 JSON header (no NUL bytes,
+ * only space padding after it), no key twice in any object, tensors' data
+ * back to back from offset 0 to the end of the file with no gap, overlap or
+ * unused byte. Limits: a header of at most 100 MiB, at most 2^20 tensors. */
+
 GRAF_API graf_status graf_safetensors_load(const char *path, graf_safetensors **out, char *err,
                                            size_t err_len);
 GRAF_API void graf_safetensors_free(graf_safetensors *st);

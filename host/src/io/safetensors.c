@@ -8,8 +8,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* Headers larger than this are refused (the reference implementation's limit). */
+/* Limits, refused with a clear error: a header larger than 100 MiB (the
+ * reference implementation's limit) or more than 2^20 tensors. */
 #define MAX_HEADER_BYTES ((uint64_t)100 << 20)
+#define MAX_TENSORS ((size_t)1 << 20)
 
 static const char *const dtype_names[] = {"F32", "F64", "F16", "BF16", "I64",
                                           "I32", "U8",  "I8",  "BOOL"};
@@ -22,8 +24,9 @@ const char *graf_file_dtype_name(graf_file_dtype d) { return (unsigned)d < N_DTY
 struct graf_safetensors {
     unsigned char *file;
     size_t file_size;
-    graf_file_tensor *tensors;
+    graf_file_tensor *tensors; /* ordered by data offset */
     size_t count;
+    const graf_file_tensor **by_name; /* the same tensors ordered by name (for find) */
     char **meta_keys, **meta_values;
     size_t meta_count;
 };
@@ -39,15 +42,20 @@ void graf_safetensors_free(graf_safetensors *st)
     free(st->meta_keys);
     free(st->meta_values);
     free(st->tensors);
+    free(st->by_name);
     free(st->file);
     free(st);
 }
 
+/* By start offset, then end (so an empty tensor sorts before a full one at
+ * the same offset), then name (a deterministic order for empty tensors). */
 static int compare_offsets(const void *a, const void *b)
 {
     const graf_file_tensor *x = a, *y = b;
     const unsigned char *px = x->data, *py = y->data;
-    return px < py ? -1 : px > py;
+    if (px != py) return px < py ? -1 : 1;
+    if (x->nbytes != y->nbytes) return x->nbytes < y->nbytes ? -1 : 1;
+    return strcmp(x->name, y->name);
 }
 
 static char *dup_str(const char *s)
@@ -58,11 +66,95 @@ static char *dup_str(const char *s)
     return d;
 }
 
+static int compare_strings(const void *a, const void *b)
+{
+    return strcmp(*(const char *const *)a, *(const char *const *)b);
+}
+
+/* The first key that appears twice in one object anywhere in the tree, or
+ * NULL (sets *no_memory when it could not look). Sorting makes it
+ * O(n log n) per object; cJSON bounds the nesting depth. */
+static const char *find_duplicate_key(const cJSON *node, int *no_memory)
+{
+    if (!cJSON_IsObject(node) && !cJSON_IsArray(node)) return NULL;
+    size_t n = 0;
+    for (const cJSON *c = node->child; c; c = c->next) {
+        const char *dup = find_duplicate_key(c, no_memory);
+        if (dup || *no_memory) return dup;
+        ++n;
+    }
+    if (!cJSON_IsObject(node) || n < 2) return NULL;
+    const char **keys = malloc(n * sizeof *keys);
+    if (!keys) {
+        *no_memory = 1;
+        return NULL;
+    }
+    size_t k = 0;
+    for (const cJSON *c = node->child; c; c = c->next) keys[k++] = c->string;
+    qsort(keys, n, sizeof *keys, compare_strings);
+    const char *dup = NULL;
+    for (size_t i = 1; i < n && !dup; ++i)
+        if (strcmp(keys[i - 1], keys[i]) == 0) dup = keys[i];
+    free(keys);
+    return dup;
+}
+
+/* The header must be UTF-8 text without NUL bytes (raw or as the escape
+ * \u0000, which cJSON would silently cut a string at). Returns the offset of
+ * the first bad byte, or len when the text is fine. */
+static size_t check_header_text(const unsigned char *text, size_t len)
+{
+    int in_string = 0;
+    for (size_t i = 0; i < len;) {
+        unsigned char c = text[i];
+        if (c == 0) return i;
+        if (c < 0x80) {
+            if (in_string && c == '\\') {
+                if (i + 1 < len && text[i + 1] == 'u' && i + 5 < len && !memcmp(text + i + 2, "0000", 4))
+                    return i;
+                i += 2; /* the escaped character cannot end the string */
+                continue;
+            }
+            if (c == '"') in_string = !in_string;
+            ++i;
+            continue;
+        }
+        /* A multi-byte sequence: lead byte, continuation bytes, no overlong
+         * forms, no surrogates, nothing above U+10FFFF. */
+        size_t n = c >= 0xc2 && c <= 0xdf ? 2 : c >= 0xe0 && c <= 0xef ? 3 : c >= 0xf0 && c <= 0xf4 ? 4 : 0;
+        if (!n || i + n > len) return i;
+        uint32_t cp = c & (0x7f >> n);
+        for (size_t k = 1; k < n; ++k) {
+            if ((text[i + k] & 0xc0) != 0x80) return i;
+            cp = cp << 6 | (text[i + k] & 0x3f);
+        }
+        if ((n == 3 && (cp < 0x800 || (cp >= 0xd800 && cp <= 0xdfff))) || (n == 4 && (cp < 0x10000 || cp > 0x10ffff)))
+            return i;
+        i += n;
+    }
+    return len;
+}
+
+/* A name for an error message: at most 60 bytes, control characters shown as
+ * '?', so that the message stays one readable line. */
+static const char *shown(const char *name, char buf[72])
+{
+    size_t n = 0;
+    for (; name && name[n] && n < 60; ++n) buf[n] = (unsigned char)name[n] < 0x20 || name[n] == 0x7f ? '?' : name[n];
+    if (name && name[n]) {
+        memcpy(buf + n, "...", 3);
+        n += 3;
+    }
+    buf[n] = '\0';
+    return buf;
+}
+
 /* Reads one tensor entry of the header. */
 static graf_status parse_entry(const char *path, const cJSON *item, const unsigned char *data,
                                size_t data_size, graf_file_tensor *t, char *err, size_t err_len)
 {
-    const char *name = item->string;
+    char name[72];
+    shown(item->string, name);
     const cJSON *dtype = cJSON_GetObjectItemCaseSensitive(item, "dtype");
     const cJSON *shape = cJSON_GetObjectItemCaseSensitive(item, "shape");
     const cJSON *offs = cJSON_GetObjectItemCaseSensitive(item, "data_offsets");
@@ -72,9 +164,11 @@ static graf_status parse_entry(const char *path, const cJSON *item, const unsign
                             "%s: tensor '%s' needs dtype, shape and two data_offsets", path, name);
     size_t d = 0;
     while (d < N_DTYPES && strcmp(dtype_names[d], dtype->valuestring) != 0) ++d;
-    if (d == N_DTYPES)
+    if (d == N_DTYPES) {
+        char dtype_shown[72];
         return graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: tensor '%s' has unsupported dtype '%s'",
-                            path, name, dtype->valuestring);
+                            path, name, shown(dtype->valuestring, dtype_shown));
+    }
     int ndim = cJSON_GetArraySize(shape);
     if (ndim > GRAF_FILE_MAX_DIMS)
         return graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: tensor '%s' has %d dims (at most %d)",
@@ -93,9 +187,12 @@ static graf_status parse_entry(const char *path, const cJSON *item, const unsign
         numel = graf_io_mul(numel, t->shape[i], &ok);
     }
     size_t nbytes = graf_io_mul(numel, dtype_sizes[d], &ok);
-    double b = cJSON_GetArrayItem(offs, 0)->valuedouble, e = cJSON_GetArrayItem(offs, 1)->valuedouble;
-    if (!cJSON_IsNumber(cJSON_GetArrayItem(offs, 0)) || !cJSON_IsNumber(cJSON_GetArrayItem(offs, 1)) ||
-        b < 0 || e < b || e > (double)data_size || b != (double)(uint64_t)b || e != (double)(uint64_t)e)
+    const cJSON *ob = cJSON_GetArrayItem(offs, 0), *oe = cJSON_GetArrayItem(offs, 1);
+    if (!cJSON_IsNumber(ob) || !cJSON_IsNumber(oe))
+        return graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: tensor '%s' has non-numeric data_offsets",
+                            path, name);
+    double b = ob->valuedouble, e = oe->valuedouble;
+    if (!(b >= 0) || e < b || e > (double)data_size || b != (double)(uint64_t)b || e != (double)(uint64_t)e)
         return graf_io_fail(err, err_len, GRAF_ERROR_PARSE,
                             "%s: tensor '%s' has data_offsets outside the %zu data bytes (file truncated?)",
                             path, name, data_size);
@@ -107,6 +204,63 @@ static graf_status parse_entry(const char *path, const cJSON *item, const unsign
     t->nbytes = nbytes;
     t->data = data + (size_t)b;
     return GRAF_SUCCESS;
+}
+
+static graf_status parse_metadata(const char *path, const cJSON *item, graf_safetensors *st, char *err,
+                                  size_t err_len)
+{
+    if (!cJSON_IsObject(item))
+        return graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: __metadata__ is not an object", path);
+    size_t n = 0;
+    for (const cJSON *m = item->child; m; m = m->next) ++n;
+    st->meta_keys = calloc(n + 1, sizeof *st->meta_keys);
+    st->meta_values = calloc(n + 1, sizeof *st->meta_values);
+    if (!st->meta_keys || !st->meta_values)
+        return graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s", path);
+    for (const cJSON *m = item->child; m; m = m->next) {
+        char key[72];
+        if (!cJSON_IsString(m))
+            return graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: metadata '%s' is not a string", path,
+                                shown(m->string, key));
+        /* Count each pair as soon as it is allocated so free() releases it. */
+        st->meta_keys[st->meta_count] = dup_str(m->string);
+        st->meta_values[st->meta_count] = dup_str(m->valuestring);
+        if (!st->meta_keys[st->meta_count++] || !st->meta_values[st->meta_count - 1])
+            return graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s", path);
+    }
+    return GRAF_SUCCESS;
+}
+
+/* A contiguous data section: tensors (sorted by offset) start at 0, each
+ * begins where the one before ends, and the last ends at the end of the
+ * file, as the format requires. */
+static graf_status check_coverage(const char *path, const graf_safetensors *st, const unsigned char *data,
+                                  size_t data_size, char *err, size_t err_len)
+{
+    size_t expected = 0;
+    for (size_t i = 0; i < st->count; ++i) {
+        const graf_file_tensor *t = &st->tensors[i];
+        size_t begin = (size_t)((const unsigned char *)t->data - data);
+        char a[72], b[72];
+        if (begin < expected)
+            return graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: tensors '%s' and '%s' overlap", path,
+                                shown(st->tensors[i - 1].name, a), shown(t->name, b));
+        if (begin > expected)
+            return graf_io_fail(err, err_len, GRAF_ERROR_PARSE,
+                                "%s: %zu unused data bytes before tensor '%s' (at offset %zu)", path,
+                                begin - expected, shown(t->name, a), begin);
+        expected = begin + t->nbytes;
+    }
+    if (expected != data_size)
+        return graf_io_fail(err, err_len, GRAF_ERROR_PARSE,
+                            "%s: %zu unused data bytes after the last tensor (the data section has %zu)", path,
+                            data_size - expected, data_size);
+    return GRAF_SUCCESS;
+}
+
+static int compare_tensor_names(const void *a, const void *b)
+{
+    return strcmp((*(const graf_file_tensor *const *)a)->name, (*(const graf_file_tensor *const *)b)->name);
 }
 
 graf_status graf_safetensors_load(const char *path, graf_safetensors **out, char *err, size_t err_len)
@@ -132,46 +286,57 @@ graf_status graf_safetensors_load(const char *path, graf_safetensors **out, char
                          path, (unsigned long long)header_len, st->file_size);
         goto fail;
     }
-    root = cJSON_ParseWithLength((const char *)st->file + 8, (size_t)header_len);
-    if (!cJSON_IsObject(root)) {
+    const unsigned char *header = st->file + 8;
+    size_t bad = check_header_text(header, (size_t)header_len);
+    if (bad != header_len) {
+        s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE,
+                         "%s: the header holds a NUL or a byte that is not UTF-8 at offset %zu", path, 8 + bad);
+        goto fail;
+    }
+    const char *parse_end = NULL;
+    root = cJSON_ParseWithLengthOpts((const char *)header, (size_t)header_len, &parse_end, 0);
+    if (!cJSON_IsObject(root) || header[0] != '{') {
         s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: the header is not a JSON object", path);
         goto fail;
     }
-    const unsigned char *data = st->file + 8 + header_len;
+    /* After the object only whitespace (writers pad with spaces) may follow. */
+    for (const char *p = parse_end; p < (const char *)header + header_len; ++p)
+        if (*p != ' ' && *p != '\t' && *p != '\n' && *p != '\r') {
+            s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE,
+                             "%s: unexpected bytes after the JSON header (at offset %zu)", path,
+                             (size_t)(8 + (p - (const char *)header)));
+            goto fail;
+        }
+    int no_memory = 0;
+    const char *dup = find_duplicate_key(root, &no_memory);
+    if (dup || no_memory) {
+        char name[72];
+        s = no_memory ? graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s", path)
+                      : graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: key '%s' appears twice in the header",
+                                     path, shown(dup, name));
+        goto fail;
+    }
+    const unsigned char *data = header + header_len;
     size_t data_size = st->file_size - 8 - (size_t)header_len;
 
-    int n_items = cJSON_GetArraySize(root);
-    st->tensors = calloc((size_t)n_items + 1, sizeof *st->tensors);
-    if (!st->tensors) {
+    size_t n_items = 0;
+    for (const cJSON *item = root->child; item; item = item->next) ++n_items;
+    if (n_items > MAX_TENSORS + 1) {
+        s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: %zu header entries (at most %zu tensors)", path,
+                         n_items, (size_t)MAX_TENSORS);
+        goto fail;
+    }
+    st->tensors = calloc(n_items + 1, sizeof *st->tensors);
+    st->by_name = calloc(n_items + 1, sizeof *st->by_name);
+    if (!st->tensors || !st->by_name) {
         s = graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s", path);
         goto fail;
     }
     for (const cJSON *item = root->child; item; item = item->next) {
         if (strcmp(item->string, "__metadata__") == 0) {
-            if (!cJSON_IsObject(item)) {
-                s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: __metadata__ is not an object", path);
-                goto fail;
-            }
-            int n = cJSON_GetArraySize(item);
-            st->meta_keys = calloc((size_t)n + 1, sizeof *st->meta_keys);
-            st->meta_values = calloc((size_t)n + 1, sizeof *st->meta_values);
-            if (!st->meta_keys || !st->meta_values) {
-                s = graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s", path);
-                goto fail;
-            }
-            for (const cJSON *m = item->child; m; m = m->next) {
-                if (!cJSON_IsString(m)) {
-                    s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: metadata '%s' is not a string",
-                                     path, m->string);
-                    goto fail;
-                }
-                st->meta_keys[st->meta_count] = dup_str(m->string);
-                st->meta_values[st->meta_count] = dup_str(m->valuestring);
-                if (!st->meta_keys[st->meta_count] || !st->meta_values[st->meta_count++]) {
-                    s = graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s", path);
-                    goto fail;
-                }
-            }
+            /* Only once: find_duplicate_key refused a second one. */
+            s = parse_metadata(path, item, st, err, err_len);
+            if (s != GRAF_SUCCESS) goto fail;
             continue;
         }
         graf_file_tensor *t = &st->tensors[st->count];
@@ -183,24 +348,16 @@ graf_status graf_safetensors_load(const char *path, graf_safetensors **out, char
         }
         st->count++;
     }
-    qsort(st->tensors, st->count, sizeof *st->tensors, compare_offsets);
-    /* Overlapping tensors mean a corrupt header. */
-    for (size_t i = 1; i < st->count; ++i) {
-        const unsigned char *prev_end = (const unsigned char *)st->tensors[i - 1].data + st->tensors[i - 1].nbytes;
-        if ((const unsigned char *)st->tensors[i].data < prev_end) {
-            s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: tensors '%s' and '%s' overlap", path,
-                             st->tensors[i - 1].name, st->tensors[i].name);
-            goto fail;
-        }
+    if (st->count > MAX_TENSORS) {
+        s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: %zu tensors (at most %zu)", path, st->count,
+                         (size_t)MAX_TENSORS);
+        goto fail;
     }
-    /* Duplicate names (JSON allows them; a checkpoint must not). */
-    for (size_t i = 0; i < st->count; ++i)
-        for (size_t j = i + 1; j < st->count; ++j)
-            if (strcmp(st->tensors[i].name, st->tensors[j].name) == 0) {
-                s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: tensor '%s' appears twice", path,
-                                 st->tensors[i].name);
-                goto fail;
-            }
+    qsort(st->tensors, st->count, sizeof *st->tensors, compare_offsets);
+    s = check_coverage(path, st, data, data_size, err, err_len);
+    if (s != GRAF_SUCCESS) goto fail;
+    for (size_t i = 0; i < st->count; ++i) st->by_name[i] = &st->tensors[i];
+    qsort(st->by_name, st->count, sizeof *st->by_name, compare_tensor_names);
     cJSON_Delete(root);
     *out = st;
     return GRAF_SUCCESS;
@@ -221,8 +378,15 @@ const graf_file_tensor *graf_safetensors_at(const graf_safetensors *st, size_t i
 const graf_file_tensor *graf_safetensors_find(const graf_safetensors *st, const char *name)
 {
     if (!st || !name) return NULL;
-    for (size_t i = 0; i < st->count; ++i)
-        if (strcmp(st->tensors[i].name, name) == 0) return &st->tensors[i];
+    size_t lo = 0, hi = st->count; /* binary search over the name order */
+    while (lo < hi) {
+        size_t mid = lo + (hi - lo) / 2;
+        const graf_file_tensor *t = st->by_name[mid];
+        int c = strcmp(t->name, name);
+        if (c == 0) return t;
+        if (c < 0) lo = mid + 1;
+        else hi = mid;
+    }
     return NULL;
 }
 
