@@ -13,6 +13,11 @@
  *   w_k = α_k T_k;  rgb = Σ w_k sigmoid(logits_k);  depth = Σ w_k z_k;  acc = Σ w_k
  *   disp = 1 / max(1e−10, depth / (acc + 1e−10));  white background: rgb += 1 − acc.
  * Sums are compensated (Kahan): ~2 eps instead of N·eps.
+ * Opaque to overflow: once σ_k = +Inf or σ_k·δ_k overflows, α_k = 1 and
+ * ∂α_k/∂x = exp(−∞) = 0; stable mode's optical depth Σx is then +Inf, T is 0
+ * exactly and the later samples contribute nothing (graf_kahan_add keeps an
+ * infinite sum infinite instead of NaN); GRAF mode's T shrinks by 1e−10 per
+ * sample as GRAF's does. Both modes' forward and backward stay finite.
  *
  * Backward, O(N) per ray: with G_k = Σ_c g_rgb_c·c_kc + G_depth·z_k + G_acc the
  * gradient of the loss with respect to w_k, and f_j the factor T shrinks by at

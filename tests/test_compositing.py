@@ -35,7 +35,9 @@ def composite_ref(raw, z_vals, rays_d, noise=None, stable=False, white=False):
         s = torch.cat([torch.zeros_like(x[..., :1]), torch.cumsum(x[..., :-1], -1)], -1)
         trans = torch.exp(-s)
     else:
-        alpha = 1.0 - torch.exp(-sigma * dists)
+        # GRAF writes 1 − exp(−σδ); −expm1 is the same function without the
+        # cancellation that makes even float64 return α = 0 for σδ < 1e−16.
+        alpha = -torch.expm1(-sigma * dists)
         ones = torch.ones_like(alpha[..., :1])
         trans = torch.cumprod(torch.cat([ones, 1.0 - alpha + 1e-10], -1), -1)[..., :-1]
     weights = alpha * trans
@@ -71,9 +73,9 @@ def ray_inputs(oracle, r, n, noise):
     return inputs
 
 
-def options(stable, features, wg_x=64):
+def options(stable, features, wg_x=64, fast_math=False):
     f = set(features) | ({"stable_compositing"} if stable else set())
-    return BuildOptions(features=frozenset(f), wg_x=wg_x)
+    return BuildOptions(features=frozenset(f), wg_x=wg_x, fast_math=fast_math)
 
 
 def _forward_check(oracle, inputs, stable, features, dtype, wg_x=64, tol=None):
@@ -173,6 +175,70 @@ def test_huge_density_stays_finite(oracle, stable, dtype):
     features = frozenset({"density_noise"})
     _forward_check(oracle, inputs, stable, features, dtype)
     _backward_check(oracle, inputs, stable, features, dtype)
+
+
+def _overflow_inputs(oracle, dtype):
+    """One ray per hard case, then ordinary rays:
+    0 σ = +Inf mid-ray;  1 σ·δ overflows (σ finite, δ = 2);  2 σ = 1e−30 before an opaque last sample;
+    3 a first sample whose optical depth leaves a denormal T (x = 100 in float32,
+    720 in float64);  4 rgb logits ±Inf;  5 σ = +Inf at the first and the last
+    sample with ±Inf logits after it;  6 σ_last finite but σ_last·1e10·|d| overflows."""
+    r, n = 9, 7
+    inputs = ray_inputs(oracle, r, n, False)
+    raw, z, d = inputs["raw"], inputs["z_vals"], inputs["rays_d"]
+    big = 2e38 if dtype == np.float32 else 1e308
+    raw[0, 3, 3] = np.inf
+    z[1] = 7.5 + 2.0 * np.arange(n)
+    d[1] = (0.0, 0.0, -1.0)
+    raw[1, 2, 3] = big
+    raw[2, :-1, 3] = 1e-30  # (the last sample stays opaque: with σ_last = 1e−30, disp's
+    raw[2, -1, 3] = 1.0     # true gradient at GRAF's 1e10 interval exceeds float32's range)
+    d[3] = (0.0, 0.0, -1.0)
+    raw[3, 0, 3] = (100.0 if dtype == np.float32 else 720.0) / (z[3, 1] - z[3, 0])
+    raw[3, 1:, 3] = np.abs(raw[3, 1:, 3])
+    raw[4, 1, :3] = (np.inf, -np.inf, np.inf)
+    raw[4, 4, :3] = (-np.inf, np.inf, -np.inf)
+    raw[5, 0, 3] = raw[5, -1, 3] = np.inf
+    raw[5, 2, :3] = (np.inf, -np.inf, 0.0)
+    raw[6, -1, 3] = 1e30 if dtype == np.float32 else 1e300
+    return inputs
+
+
+@pytest.mark.parametrize("dtype", DTYPES, ids=lambda d: np.dtype(d).name)
+@pytest.mark.parametrize("white", (False, True), ids=("black", "white"))
+@pytest.mark.parametrize("stable", (False, True), ids=("graf", "stable"))
+def test_infinite_and_overflowing_density_stays_finite(oracle, stable, white, dtype):
+    """Once a ray's optical depth is infinite (σ = +Inf, or σ·δ overflowing) its
+    transmittance is 0 (stable mode) or 1e−10 per sample (GRAF mode): the later
+    samples contribute nothing, and every output and gradient is finite and
+    equals torch's. Also tiny σ (1e−30), denormal T and ±Inf rgb logits."""
+    inputs = _overflow_inputs(oracle, dtype)
+    features = frozenset({"white_background"} if white else ())
+    _forward_check(oracle, inputs, stable, features, dtype)
+    _backward_check(oracle, inputs, stable, features, dtype)
+
+
+@pytest.mark.parametrize("stable", (False, True), ids=("graf", "stable"))
+def test_infinite_density_stays_finite_under_fast_math(oracle, stable):
+    """-cl-fast-relaxed-math assumes finite values (isfinite may fold to 1): the
+    compensated sums test the bits, so the overflowing rays stay finite there too.
+    Fast math's native exp is not float32-accurate, hence the looser bound."""
+    inputs = _overflow_inputs(oracle, np.float32)
+    q = oracle.queue
+    dev = {k: cla.to_device(q, v.astype(np.float32)) for k, v in inputs.items()}
+    opts = options(stable, (), fast_math=True)
+    out = comp.composite_forward(dev["raw"], dev["z_vals"], dev["rays_d"], None, opts, weights=True)
+    g = {"d_rgb": cla.to_device(q, np.ones((9, 3), np.float32)),
+         "d_acc": cla.to_device(q, np.ones(9, np.float32))}
+    d_raw = comp.composite_backward(dev["raw"], dev["z_vals"], dev["rays_d"], options=opts, **g).get()
+    t = {k: torch.from_numpy(v.astype(np.float32).astype(np.float64)) for k, v in inputs.items()}
+    want = composite_ref(t["raw"], t["z_vals"], t["rays_d"], stable=stable)
+    for name in ("rgb", "weights"):
+        got = getattr(out, name).get()
+        assert np.all(np.isfinite(got)), f"{name} not finite under fast math [seed {oracle.seed}]"
+        np.testing.assert_allclose(got, want[name].numpy(), rtol=1e-3, atol=1e-4,
+                                   err_msg=f"{name} [seed {oracle.seed}]")
+    assert np.all(np.isfinite(d_raw)), f"d_raw not finite under fast math [seed {oracle.seed}]"
 
 
 def _spike_inputs(oracle, r=6, n=8):

@@ -32,6 +32,9 @@ extern "C" {
  *   else 0. The forward equals GRAF mode to rounding unless 0 < σ_last·1e10·|d|
  *   < ~17 (float32); the gradient has no 1e10 spike at σ_last ≈ 0 (GRAF's
  *   ∂α_last/∂σ = 1e10·|d|·exp(−σ·1e10·|d|), which torch also gives).
+ * Overflow: σ = +Inf, or σ·δ overflowing, makes a sample opaque (α = 1, zero
+ *   ∂α/∂σ); in stable mode T is then 0 exactly and the later samples add
+ *   nothing. Both modes' outputs and gradients stay finite.
  * GRAF_FEATURE_WHITE_BACKGROUND: rgb += 1 − acc (after compositing).
  *
  * options: NULL for the defaults. The tensors decide the dtype
