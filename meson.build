@@ -52,6 +52,7 @@ kernel_files = files(
   'kernels/spectral_norm.cl',
   'kernels/scene.cl',
   'kernels/elementwise.cl',
+  'kernels/augment.cl',
 )
 install_data(kernel_files, install_dir: get_option('datadir') / 'graf_cl' / 'kernels')
 
@@ -98,6 +99,7 @@ graf_cl_sources = files(
   'host/src/ops/conv.c',
   'host/src/ops/norm.c',
   'host/src/ops/spectral_norm.c',
+  'host/src/ops/augment.c',
   'host/src/scene/scene.c',
   'host/src/scene/bvh.c',
   'host/src/scene/obj.c',

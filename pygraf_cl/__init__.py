@@ -40,6 +40,7 @@ from . import spectral_norm  # noqa: E402
 from . import scene  # noqa: E402
 from . import elementwise  # noqa: E402
 from . import discriminator  # noqa: E402
+from . import augment  # noqa: E402
 
 __all__ = ["options", "program", "BuildOptions", "FEATURES", "default_queue", "kernel_dir"]
 __version__ = "0.1.0"

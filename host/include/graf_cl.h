@@ -66,6 +66,7 @@
 #include "graf_cl/spectral_norm.h"
 #include "graf_cl/scene.h"
 #include "graf_cl/elementwise.h"
+#include "graf_cl/augment.h"
 
 /* Files: safetensors checkpoints, .npy arrays, YAML configurations, images. */
 #include "graf_cl/io.h"
