@@ -4,7 +4,12 @@
  *
  * generator_probe CKPT Z.npy C2W.npy PATCH.npy K IMAGE_SIZE FOCAL SAMPLES NEAR FAR
  *                 WHITE STABLE CHUNK OUT_RGB.npy [D_RGB.npy OUT_GRADS.safetensors]
- * PATCH.npy: float32 [B, 3] (scale, dx, dy), or "-" for full images. */
+ * PATCH.npy: float32 [B, 3] (scale, dx, dy), or "-" for full images.
+ * Test-only environment (all optional): GRAF_PROBE_MULTIRES (position
+ * frequencies), the training path's GRAF_PROBE_PERTURB (1: stratified
+ * jitter), GRAF_PROBE_NOISE_STD (density noise), GRAF_PROBE_SEED and
+ * GRAF_PROBE_COUNTER (the batch's RNG key and position), and
+ * GRAF_PROBE_RADIUS_MAX (GRAF's per-ray near/far shift). */
 #include "graf_cl.h"
 
 #include <stdio.h>
@@ -40,6 +45,8 @@ int main(int argc, char **argv)
      * fewer, see tests/test_generator.py). */
     const char *multires = getenv("GRAF_PROBE_MULTIRES");
     if (multires) cfg.multires = (unsigned)atoi(multires);
+    const char *radius_max = getenv("GRAF_PROBE_RADIUS_MAX");
+    if (radius_max) cfg.radius_max = atof(radius_max);
     if (graf_generator_config_from_checkpoint(st, "generator", &cfg, err, sizeof err)) return die("config", err);
     cfg.n_samples = (unsigned)atoi(argv[8]);
     cfg.near = atof(argv[9]);
@@ -61,7 +68,11 @@ int main(int argc, char **argv)
     tc.shape[1] = 3;
     tc.shape[2] = 4;
     graf_tensor tp = graf_tensor_2d(bp, 0, GRAF_DTYPE_FLOAT32, B, 3);
-    graf_generator_batch bt = {&tz, &tc, have_patch ? &tp : NULL, K, image, atof(argv[7]), 0, 0.0, 0, 0};
+    const char *perturb = getenv("GRAF_PROBE_PERTURB"), *noise = getenv("GRAF_PROBE_NOISE_STD");
+    const char *seed = getenv("GRAF_PROBE_SEED"), *counter = getenv("GRAF_PROBE_COUNTER");
+    graf_generator_batch bt = {&tz, &tc, have_patch ? &tp : NULL, K, image, atof(argv[7]),
+                               perturb ? atoi(perturb) : 0, noise ? atof(noise) : 0.0,
+                               seed ? strtoull(seed, NULL, 10) : 0, counter ? strtoull(counter, NULL, 10) : 0};
     cl_int e;
     cl_mem brgb = clCreateBuffer(graf_context_cl_context(ctx), CL_MEM_READ_WRITE, B * rays * 3 * 4, NULL, &e);
     graf_tensor trgb = graf_tensor_1d(brgb, 0, GRAF_DTYPE_FLOAT32, B * rays * 3);
