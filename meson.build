@@ -108,6 +108,7 @@ graf_cl_sources = files(
   'host/src/scene/camera.c',
   'host/src/scene/render.c',
   'host/src/scene/dataset.c',
+  'host/src/training/train_config.c',
 )
 
 graf_cl_lib = both_libraries('graf_cl', graf_cl_sources, embedded_kernels_c,

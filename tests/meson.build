@@ -15,10 +15,11 @@ c_tests = [
   'test_conv',
   'test_mlp',
   'test_discriminator',
+  'test_train_config',
 ]
 foreach name : c_tests
   exe = executable(name, files('c' / name + '.c'),
-    dependencies: [graf_cl_dep, m_dep],
+    dependencies: [graf_cl_dep, m_dep, cjson_dep],
     include_directories: include_directories('c'))
   test(name, exe, suite: 'c', env: c_test_env, timeout: 300)
 endforeach

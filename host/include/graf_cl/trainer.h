@@ -111,6 +111,9 @@ typedef struct graf_train_config {
     int64_t print_every;                  /* iterations between log lines (10) */
     uint64_t seed;                        /* training.seed (0) */
     char outdir[GRAF_TRAIN_PATH_MAX];     /* training.outdir */
+    char expname[256];                    /* expname: GRAF writes to outdir/expname */
+    unsigned test_appearance_codes;       /* training.n_test_samples_with_same_shape_code (4): the test
+                                             grid's appearance codes per shape (batch_size shapes) */
 } graf_train_config;
 
 /* GRAF's default.yaml values (graf.md §2, §5, §6). */

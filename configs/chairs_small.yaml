@@ -1,0 +1,55 @@
+# The README's main job: GRAF on the built-in chairs, small enough for a CPU.
+#   graf-cl dataset chairs --layout graf --models 64 --size 64 --out data/chairs_graf
+#   graf-cl train configs/chairs_small.yaml --minutes 15
+# Merged over GRAF's configs/default.yaml like GRAF's own files: a key not
+# named here keeps GRAF's value (docs/training.md lists them all).
+expname: chairs_small
+data:
+  datadir: data/chairs_graf/images   # graf-cl dataset chairs --layout graf writes images/ here
+  type: chairs                 # informative: no crop, no flip (GRAF's carla/cub pipeline)
+  imsize: 32                   # images resized to 32²: the patch below then covers a whole image
+  white_bkgd: True             # the chair renderer's background is white
+  # The renderer's GRAF-layout camera (configs/scenes/chairs.yaml, graf: section):
+  fov: 30                      # degrees, full angle → focal 59.7 px at 32²
+  radius: 10                   # a fixed camera distance
+  umin: 0                      # azimuth 0 …
+  umax: 1                      # … 360°
+  vmin: 0.25                   # polar angle 60° (30° above the horizon) …
+  vmax: 0.45642                # … 85° (5° above), as graf.v "0.25,0.45642"
+  # The chair is normalised into a sphere of radius 2 (graf.object_radius) at
+  # the origin, so along the optical axis it lies within depths 8 … 12.
+  near: 8
+  far: 12
+nerf:
+  netdepth: 4                  # 4 layers (no skip: GRAF's skip is after layer 4) …
+  netwidth: 128                # … of 128 (colour branch 64): ~1/8 of GRAF's 8×256 per point
+  multires: 6                  # frequencies 1 … 32 per unit: enough for 32² (a pixel is 0.17 units at the chair)
+  multires_views: 4            # GRAF's; the light is fixed to the camera, so shading depends on the view
+  N_samples: 24                # 0.17 units apart over depths 8 … 12, about one pixel's footprint
+  perturb: 1.                  # GRAF's stratified jitter
+  raw_noise_std: 1.            # GRAF's density noise, decreasing to 0 over 5000 iterations
+  decrease_noise: True
+z_dist:
+  dim: 128                     # 64 shape + 64 appearance (GRAF: 128 + 128); the chairs are all one grey
+  dim_appearance: 64
+ray_sampler:
+  N_samples: 1024              # 32² patches: GRAF's discriminator takes 32, 64 or 128
+  min_scale: 1.                # imsize = patch, so every patch is the whole image at scale 1 …
+  max_scale: 1.
+  scale_anneal: 0              # … and no annealing (GRAF: none when scale_anneal ≤ 0)
+discriminator:
+  ndf: 32                      # half GRAF's width (0.66 M weights instead of 2.6 M) for the small generator
+  hflip: False
+training:
+  outdir: ./results
+  batch_size: 4                # 4 real + 4 fake 32² patches per step (GRAF: 8)
+  lr_g: 0.0005                 # GRAF's RMSprop learning rates and R1 weight (per pixel)
+  lr_d: 0.0001
+  reg_param: 10.
+  take_model_average: true
+  model_average_beta: 0.99     # a short run: the EMA forgets in ~100 iterations (GRAF: 0.999, ~1000)
+  print_every: 10
+  sample_every: 100            # iterations between test grids
+  save_every: 60               # seconds between checkpoints
+  backup_every: 1000
+  seed: 0
