@@ -114,27 +114,34 @@ static int apply_config(render_args *a, graf_generator_config *cfg)
         if (fn(yc, key, &var, err, sizeof err)) rc = fail("%s", err);                                                 \
         else { set; }                                                                                                 \
     }
-    GET(graf_config_get_long, "data.imsize", l, if (!a->have_size) { a->size = l; a->have_size = 1; })
+/* Integers are range-checked as read (they land in 32-bit fields); the limits are the flags' and the generator's. */
+#define GET_INT(key, lo, hi, set)                                                                                     \
+    if (!rc && graf_config_has(yc, key)) {                                                                            \
+        if (graf_config_get_long_in(yc, key, lo, hi, &l, err, sizeof err)) rc = fail("%s", err);                      \
+        else { set; }                                                                                                 \
+    }
+    GET_INT("data.imsize", 1, 16384, if (!a->have_size) { a->size = l; a->have_size = 1; })
     GET(graf_config_get_double, "data.fov", d, if (!a->have_fov) { a->fov = d; a->have_fov = 1; })
     GET(graf_config_get_double, "data.near", d, if (!a->have_near) { a->near = d; a->have_near = 1; })
     GET(graf_config_get_double, "data.far", d, if (!a->have_far) { a->far = d; a->have_far = 1; })
     GET(graf_config_get_bool, "data.white_bkgd", b, if (a->white < 0) a->white = b)
-    GET(graf_config_get_long, "nerf.N_samples", l, if (!a->have_samples) { a->samples = l; a->have_samples = 1; })
-    GET(graf_config_get_long, "nerf.N_importance", l, if (!a->have_importance) a->importance = l)
-    GET(graf_config_get_long, "nerf.multires", l, cfg->multires = (unsigned)l)
-    GET(graf_config_get_long, "nerf.multires_views", l, cfg->multires_views = (unsigned)l)
+    GET_INT("nerf.N_samples", 1, 4096, if (!a->have_samples) { a->samples = l; a->have_samples = 1; })
+    GET_INT("nerf.N_importance", 0, 4096, if (!a->have_importance) a->importance = l)
+    GET_INT("nerf.multires", 0, 32, cfg->multires = (unsigned)l)
+    GET_INT("nerf.multires_views", 0, 32, cfg->multires_views = (unsigned)l)
     GET(graf_config_get_bool, "nerf.use_viewdirs", b, cfg->use_viewdirs = b)
-    GET(graf_config_get_long, "z_dist.dim", l, a->want_z = (unsigned)l)
-    GET(graf_config_get_long, "z_dist.dim_appearance", l, a->want_app = (unsigned)l)
+    GET_INT("z_dist.dim", 1, 1 << 16, a->want_z = (unsigned)l)
+    GET_INT("z_dist.dim_appearance", 0, 1 << 16, a->want_app = (unsigned)l)
     double lo, hi;
     if (!rc && graf_config_has(yc, "data.radius")) {
         if (graf_config_get_range(yc, "data.radius", &lo, &hi, err, sizeof err)) rc = fail("%s", err);
         else if (hi > lo) cfg->radius_max = hi; /* GRAF shifts near/far per ray only for a radius range */
     }
     /* GRAF's cub config renders without view directions but builds the branch anyway (graf.md §1.3). */
-    GET(graf_config_get_long, "nerf.netdepth", l, a->want_depth = (unsigned)l)
-    GET(graf_config_get_long, "nerf.netwidth", l, a->want_width = (unsigned)l)
+    GET_INT("nerf.netdepth", 1, 16, a->want_depth = (unsigned)l)
+    GET_INT("nerf.netwidth", 1, 4096, a->want_width = (unsigned)l)
 #undef GET
+#undef GET_INT
     graf_config_free(yc);
     return rc;
 }

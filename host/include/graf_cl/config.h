@@ -12,7 +12,11 @@
  *     graf_config_get_double(cfg, "data.fov", &fov, err, sizeof err);
  *
  * Unknown keys are an error only when the caller says which keys exist
- * (graf_config_check_keys), so a typo never passes silently.
+ * (graf_config_check_keys), so a typo never passes silently. A key or
+ * section given twice (`nerf:` twice) is a parse error.
+ *
+ * Limits (each refused with a clear error): 2^20 keys and sections, keys of
+ * up to 1023 bytes, 16 levels of nesting.
  */
 #ifndef GRAF_CL_CONFIG_H
 #define GRAF_CL_CONFIG_H
@@ -35,6 +39,8 @@ GRAF_API size_t graf_config_count(const graf_config *cfg);
 /* The i-th key in file order, its value text and line (1-based). */
 GRAF_API const char *graf_config_key_at(const graf_config *cfg, size_t i, const char **value, int *line);
 GRAF_API int graf_config_has(const graf_config *cfg, const char *key);
+/* 1 when key was written as a YAML list (`key: [a, b]`), not a mapping or value. */
+GRAF_API int graf_config_is_list(const graf_config *cfg, const char *key);
 
 /* GRAF_ERROR_MISSING when absent, GRAF_ERROR_CONFIG when not of that type.
  * Booleans accept true/false/yes/no/on/off (any case), as YAML 1.1. */
@@ -46,6 +52,13 @@ GRAF_API graf_status graf_config_get_bool(const graf_config *cfg, const char *ke
                                           char *err, size_t err_len);
 GRAF_API graf_status graf_config_get_string(const graf_config *cfg, const char *key, const char **out,
                                             char *err, size_t err_len);
+/* The same, but a value outside [lo, hi] is a GRAF_ERROR_CONFIG naming the
+ * key and the value: read every number this way, so that, say, 4294967300
+ * never becomes 4 in a 32-bit field. */
+GRAF_API graf_status graf_config_get_long_in(const graf_config *cfg, const char *key, long lo, long hi,
+                                             long *out, char *err, size_t err_len);
+GRAF_API graf_status graf_config_get_double_in(const graf_config *cfg, const char *key, double lo,
+                                               double hi, double *out, char *err, size_t err_len);
 /* A number, or a "lo,hi" range (GRAF's radius: "9.5,10.5"); a number gives lo == hi. */
 GRAF_API graf_status graf_config_get_range(const graf_config *cfg, const char *key, double *lo,
                                            double *hi, char *err, size_t err_len);

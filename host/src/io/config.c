@@ -4,22 +4,39 @@
 #include <ctype.h>
 #include <errno.h>
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
 #include <yaml.h>
 
 #define MAX_DEPTH 16
+/* More keys and sections than this are refused (a clear error, not a slow
+ * parse); see graf_cl/config.h. */
+#define MAX_KEYS ((size_t)1 << 20)
 
 typedef struct entry {
     char *key, *value;
     int line;
 } entry;
 
+/* A key whose value is a mapping or a list ("data" of `data: {fov: 30}`). */
+typedef struct section {
+    char *key;
+    int line, is_list;
+} section;
+
+/* Every key and section, found by hashing: slot value i + 1 is entries[i],
+ * -(i + 1) is sections[i], 0 is empty. Capacity is a power of two kept at
+ * least twice the number of names, so lookups stay O(1). */
 struct graf_config {
     char *name;
     entry *entries;
     size_t count, cap;
+    section *sections;
+    size_t section_count, section_cap;
+    long *slots;
+    size_t slot_cap;
 };
 
 void graf_config_free(graf_config *cfg)
@@ -29,7 +46,10 @@ void graf_config_free(graf_config *cfg)
         free(cfg->entries[i].key);
         free(cfg->entries[i].value);
     }
+    for (size_t i = 0; i < cfg->section_count; ++i) free(cfg->sections[i].key);
     free(cfg->entries);
+    free(cfg->sections);
+    free(cfg->slots);
     free(cfg->name);
     free(cfg);
 }
@@ -44,21 +64,88 @@ static char *dup_n(const char *s, size_t n)
     return d;
 }
 
+static size_t hash_key(const char *key) /* FNV-1a */
+{
+    uint64_t h = 1469598103934665603ull;
+    for (const unsigned char *p = (const unsigned char *)key; *p; ++p) h = (h ^ *p) * 1099511628211ull;
+    return (size_t)(h ^ h >> 29);
+}
+
+static const char *slot_key(const graf_config *cfg, long v)
+{
+    return v > 0 ? cfg->entries[v - 1].key : cfg->sections[-v - 1].key;
+}
+
+/* The slot holding key, or the empty slot where it would go. */
+static long *slot_of(const graf_config *cfg, const char *key)
+{
+    size_t mask = cfg->slot_cap - 1;
+    for (size_t i = hash_key(key) & mask;; i = (i + 1) & mask)
+        if (!cfg->slots[i] || strcmp(slot_key(cfg, cfg->slots[i]), key) == 0) return &cfg->slots[i];
+}
+
+/* Makes room for one more name (rehashing into a table twice as large). */
+static int grow_slots(graf_config *cfg)
+{
+    size_t names = cfg->count + cfg->section_count;
+    if (cfg->slot_cap && 2 * (names + 1) <= cfg->slot_cap) return 1;
+    size_t cap = cfg->slot_cap ? 2 * cfg->slot_cap : 64;
+    long *old = cfg->slots;
+    size_t old_cap = cfg->slot_cap;
+    if (!(cfg->slots = calloc(cap, sizeof *cfg->slots))) {
+        cfg->slots = old;
+        return 0;
+    }
+    cfg->slot_cap = cap;
+    for (size_t i = 0; i < old_cap; ++i)
+        if (old[i]) *slot_of(cfg, slot_key(cfg, old[i])) = old[i];
+    free(old);
+    return 1;
+}
+
 static const entry *find(const graf_config *cfg, const char *key)
 {
-    if (!cfg || !key) return NULL;
-    for (size_t i = 0; i < cfg->count; ++i)
-        if (strcmp(cfg->entries[i].key, key) == 0) return &cfg->entries[i];
-    return NULL;
+    if (!cfg || !key || !cfg->slot_cap) return NULL;
+    long v = *slot_of(cfg, key);
+    return v > 0 ? &cfg->entries[v - 1] : NULL;
+}
+
+static const section *find_section(const graf_config *cfg, const char *key)
+{
+    if (!cfg || !key || !cfg->slot_cap) return NULL;
+    long v = *slot_of(cfg, key);
+    return v < 0 ? &cfg->sections[-v - 1] : NULL;
+}
+
+/* A name may appear once: a second `nerf:` section is as wrong as a second
+ * `nerf.N_samples`. Returns the free slot for key, or NULL with err set. */
+static long *claim_name(graf_config *cfg, const char *key, int line, graf_status *s, char *err, size_t err_len)
+{
+    if (cfg->count + cfg->section_count >= MAX_KEYS) {
+        *s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s:%d: more than %zu keys and sections", cfg->name,
+                          line, (size_t)MAX_KEYS);
+        return NULL;
+    }
+    if (!grow_slots(cfg)) {
+        *s = graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s:%d: out of memory", cfg->name, line);
+        return NULL;
+    }
+    long *slot = slot_of(cfg, key);
+    if (*slot) {
+        int first = *slot > 0 ? cfg->entries[*slot - 1].line : cfg->sections[-*slot - 1].line;
+        *s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s:%d: key '%s' repeats line %d", cfg->name, line, key,
+                          first);
+        return NULL;
+    }
+    return slot;
 }
 
 static graf_status add_entry(graf_config *cfg, const char *key, const char *value, size_t vlen, int line,
                              char *err, size_t err_len)
 {
-    const entry *dup = find(cfg, key);
-    if (dup)
-        return graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s:%d: key '%s' repeats line %d", cfg->name,
-                            line, key, dup->line);
+    graf_status s = GRAF_SUCCESS;
+    long *slot = claim_name(cfg, key, line, &s, err, err_len);
+    if (!slot) return s;
     if (cfg->count == cfg->cap) {
         size_t cap = cfg->cap ? cfg->cap * 2 : 32;
         entry *e = realloc(cfg->entries, cap * sizeof *e);
@@ -76,6 +163,28 @@ static graf_status add_entry(graf_config *cfg, const char *key, const char *valu
         return GRAF_ERROR_OUT_OF_HOST_MEMORY;
     }
     cfg->count++;
+    *slot = (long)cfg->count;
+    return GRAF_SUCCESS;
+}
+
+static graf_status add_section(graf_config *cfg, const char *key, int is_list, int line, char *err, size_t err_len)
+{
+    graf_status s = GRAF_SUCCESS;
+    long *slot = claim_name(cfg, key, line, &s, err, err_len);
+    if (!slot) return s;
+    if (cfg->section_count == cfg->section_cap) {
+        size_t cap = cfg->section_cap ? cfg->section_cap * 2 : 16;
+        section *e = realloc(cfg->sections, cap * sizeof *e);
+        if (!e) return GRAF_ERROR_OUT_OF_HOST_MEMORY;
+        cfg->sections = e;
+        cfg->section_cap = cap;
+    }
+    section *sec = &cfg->sections[cfg->section_count];
+    if (!(sec->key = dup_n(key, strlen(key)))) return GRAF_ERROR_OUT_OF_HOST_MEMORY;
+    sec->line = line;
+    sec->is_list = is_list;
+    cfg->section_count++;
+    *slot = -(long)cfg->section_count;
     return GRAF_SUCCESS;
 }
 
@@ -85,6 +194,7 @@ typedef struct level {
     int is_sequence;
     int expecting_key; /* mappings only */
     long next_index;   /* sequences only */
+    int key_line;      /* mappings: the line of the key just read */
     size_t prefix_len;
 } level;
 
@@ -144,6 +254,7 @@ graf_status graf_config_parse(const char *text, size_t len, const char *name, gr
                 if (top->prefix_len) strcat(key, ".");
                 strncat(key, v, vlen);
                 top->expecting_key = 0;
+                top->key_line = line;
             } else {
                 if (top->is_sequence) {
                     key[top->prefix_len] = '\0';
@@ -173,6 +284,11 @@ graf_status graf_config_parse(const char *text, size_t len, const char *name, gr
                 key[top->prefix_len] = '\0';
                 snprintf(key + top->prefix_len, sizeof key - top->prefix_len, "%s%ld",
                          top->prefix_len ? "." : "", top->next_index++);
+            }
+            if (top) {
+                s = add_section(cfg, key, ev.type == YAML_SEQUENCE_START_EVENT,
+                                top->is_sequence ? line : top->key_line, err, err_len);
+                if (s != GRAF_SUCCESS) break;
             }
             level *l = &stack[depth++];
             l->is_sequence = ev.type == YAML_SEQUENCE_START_EVENT;
@@ -223,6 +339,12 @@ const char *graf_config_key_at(const graf_config *cfg, size_t i, const char **va
 
 int graf_config_has(const graf_config *cfg, const char *key) { return find(cfg, key) != NULL; }
 
+int graf_config_is_list(const graf_config *cfg, const char *key)
+{
+    const section *sec = find_section(cfg, key);
+    return sec && sec->is_list;
+}
+
 static graf_status lookup(const graf_config *cfg, const char *key, const entry **e, char *err, size_t err_len)
 {
     if (!cfg || !key) return graf_io_fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "config: NULL argument");
@@ -249,10 +371,40 @@ graf_status graf_config_get_double(const graf_config *cfg, const char *key, doub
     const entry *e;
     graf_status s = lookup(cfg, key, &e, err, err_len);
     if (s) return s;
+    char shown[GRAF_IO_SHOWN];
     if (!parse_double(e->value, out))
         return graf_io_fail(err, err_len, GRAF_ERROR_CONFIG, "%s:%d: '%s' must be a finite number, got '%s'",
-                            cfg->name, e->line, key, e->value);
+                            cfg->name, e->line, key, graf_io_shown(e->value, shown));
     return GRAF_SUCCESS;
+}
+
+graf_status graf_config_get_double_in(const graf_config *cfg, const char *key, double lo, double hi, double *out,
+                                      char *err, size_t err_len)
+{
+    const entry *e;
+    graf_status s = lookup(cfg, key, &e, err, err_len);
+    if (s) return s;
+    double v;
+    char shown[GRAF_IO_SHOWN];
+    if (!parse_double(e->value, &v) || !(v >= lo && v <= hi))
+        return graf_io_fail(err, err_len, GRAF_ERROR_CONFIG, "%s:%d: '%s' must be a number in [%g, %g], got '%s'",
+                            cfg->name, e->line, key, lo, hi, graf_io_shown(e->value, shown));
+    *out = v;
+    return GRAF_SUCCESS;
+}
+
+/* A base-10 integer filling the whole value (surrounding blanks allowed). */
+static int parse_long(const char *text, long *out)
+{
+    char *end;
+    errno = 0;
+    while (isspace((unsigned char)*text)) ++text;
+    if (!*text) return 0;
+    long v = strtol(text, &end, 10);
+    while (isspace((unsigned char)*end)) ++end;
+    if (*end || errno == ERANGE) return 0;
+    *out = v;
+    return 1;
 }
 
 graf_status graf_config_get_long(const graf_config *cfg, const char *key, long *out, char *err, size_t err_len)
@@ -260,12 +412,24 @@ graf_status graf_config_get_long(const graf_config *cfg, const char *key, long *
     const entry *e;
     graf_status s = lookup(cfg, key, &e, err, err_len);
     if (s) return s;
-    char *end;
-    errno = 0;
-    long v = strtol(e->value, &end, 10);
-    if (!*e->value || *end || errno == ERANGE)
+    char shown[GRAF_IO_SHOWN];
+    if (!parse_long(e->value, out))
         return graf_io_fail(err, err_len, GRAF_ERROR_CONFIG, "%s:%d: '%s' must be an integer, got '%s'",
-                            cfg->name, e->line, key, e->value);
+                            cfg->name, e->line, key, graf_io_shown(e->value, shown));
+    return GRAF_SUCCESS;
+}
+
+graf_status graf_config_get_long_in(const graf_config *cfg, const char *key, long lo, long hi, long *out,
+                                    char *err, size_t err_len)
+{
+    const entry *e;
+    graf_status s = lookup(cfg, key, &e, err, err_len);
+    if (s) return s;
+    long v;
+    char shown[GRAF_IO_SHOWN];
+    if (!parse_long(e->value, &v) || v < lo || v > hi)
+        return graf_io_fail(err, err_len, GRAF_ERROR_CONFIG, "%s:%d: '%s' must be an integer in [%ld, %ld], got '%s'",
+                            cfg->name, e->line, key, lo, hi, graf_io_shown(e->value, shown));
     *out = v;
     return GRAF_SUCCESS;
 }
@@ -280,8 +444,9 @@ graf_status graf_config_get_bool(const graf_config *cfg, const char *key, int *o
         if (!strcasecmp(e->value, yes[i])) { *out = 1; return GRAF_SUCCESS; }
         if (!strcasecmp(e->value, no[i])) { *out = 0; return GRAF_SUCCESS; }
     }
+    char shown[GRAF_IO_SHOWN];
     return graf_io_fail(err, err_len, GRAF_ERROR_CONFIG, "%s:%d: '%s' must be true or false, got '%s'",
-                        cfg->name, e->line, key, e->value);
+                        cfg->name, e->line, key, graf_io_shown(e->value, shown));
 }
 
 graf_status graf_config_get_string(const graf_config *cfg, const char *key, const char **out, char *err,
@@ -313,9 +478,10 @@ graf_status graf_config_get_range(const graf_config *cfg, const char *key, doubl
     first[n] = '\0';
     if (!parse_double(first, lo) || !parse_double(comma + 1, hi) || *hi < *lo) goto bad;
     return GRAF_SUCCESS;
-bad:
+bad:;
+    char shown[GRAF_IO_SHOWN];
     return graf_io_fail(err, err_len, GRAF_ERROR_CONFIG, "%s:%d: '%s' must be a number or 'lo,hi' with lo <= hi, got '%s'",
-                        cfg->name, e->line, key, e->value);
+                        cfg->name, e->line, key, graf_io_shown(e->value, shown));
 }
 
 static int matches(const char *pattern, const char *key)

@@ -1,6 +1,7 @@
 #include "files.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -18,8 +19,23 @@ graf_status graf_io_fail(char *err, size_t err_len, graf_status status, const ch
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
+    for (char *c = msg; *c; ++c)
+        if ((unsigned char)*c < 0x20 || *c == 0x7f) *c = '?';
     if (err && err_len) snprintf(err, err_len, "%s", msg);
     return graf_fail(NULL, status, "%s", msg);
+}
+
+const char *graf_io_shown(const char *text, char buf[GRAF_IO_SHOWN])
+{
+    size_t n = 0;
+    for (; text && text[n] && n < 60; ++n)
+        buf[n] = (unsigned char)text[n] < 0x20 || text[n] == 0x7f ? '?' : text[n];
+    if (text && text[n]) {
+        memcpy(buf + n, "...", 3);
+        n += 3;
+    }
+    buf[n] = '\0';
+    return buf;
 }
 
 size_t graf_io_mul(size_t a, size_t b, int *ok)
@@ -37,14 +53,16 @@ graf_status graf_io_read_file(const char *path, unsigned char **data, size_t *si
     *data = NULL;
     *size = 0;
     if (!path) return graf_io_fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "file path is NULL");
-    FILE *f = fopen(path, "rb");
-    if (!f)
-        return graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: cannot open (%s)", path,
-                            strerror(errno));
+    /* O_NONBLOCK: opening a FIFO (or a device) must not wait for a writer
+     * before fstat can say it is not a regular file. */
+    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0)
+        return graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: cannot open (%s)", path, strerror(errno));
     graf_status st = GRAF_SUCCESS;
     unsigned char *buf = NULL;
     struct stat sb;
-    if (fstat(fileno(f), &sb) != 0 || !S_ISREG(sb.st_mode)) {
+    size_t got = 0;
+    if (fstat(fd, &sb) != 0 || !S_ISREG(sb.st_mode)) {
         st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: not a regular file", path);
     } else if ((size_t)sb.st_size > MAX_FILE_BYTES) {
         st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: %lld bytes is too large", path,
@@ -52,17 +70,25 @@ graf_status graf_io_read_file(const char *path, unsigned char **data, size_t *si
     } else if (!(buf = malloc((size_t)sb.st_size + 1))) {
         st = graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s: no memory for %lld bytes",
                           path, (long long)sb.st_size);
-    } else if (fread(buf, 1, (size_t)sb.st_size, f) != (size_t)sb.st_size) {
-        st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: short read", path);
+    } else {
+        while (got < (size_t)sb.st_size) {
+            ssize_t n = read(fd, buf + got, (size_t)sb.st_size - got);
+            if (n < 0 && errno == EINTR) continue;
+            if (n <= 0) break;
+            got += (size_t)n;
+        }
+        if (got != (size_t)sb.st_size)
+            st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: short read (%zu of %lld bytes)", path, got,
+                              (long long)sb.st_size);
     }
-    fclose(f);
+    close(fd);
     if (st != GRAF_SUCCESS) {
         free(buf);
         return st;
     }
-    buf[sb.st_size] = 0;
+    buf[got] = 0;
     *data = buf;
-    *size = (size_t)sb.st_size;
+    *size = got;
     return GRAF_SUCCESS;
 }
 

@@ -7,9 +7,15 @@
 
 #include <stddef.h>
 
-/* Formats "path: message" into err (when not NULL), logs it, returns status. */
+/* Formats "path: message" into err (when not NULL), logs it, returns status.
+ * Control characters (newlines from echoed input) become '?': one line. */
 graf_status graf_io_fail(char *err, size_t err_len, graf_status status, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)));
+
+/* Input echoed in a message: at most 60 bytes (then "..."), control
+ * characters as '?', so the message stays one readable line. */
+#define GRAF_IO_SHOWN 72
+const char *graf_io_shown(const char *text, char buf[GRAF_IO_SHOWN]);
 
 /* Reads a whole file into a malloc'd buffer (one spare NUL byte after it). */
 graf_status graf_io_read_file(const char *path, unsigned char **data, size_t *size, char *err,

@@ -135,26 +135,12 @@ static size_t check_header_text(const unsigned char *text, size_t len)
     return len;
 }
 
-/* A name for an error message: at most 60 bytes, control characters shown as
- * '?', so that the message stays one readable line. */
-static const char *shown(const char *name, char buf[72])
-{
-    size_t n = 0;
-    for (; name && name[n] && n < 60; ++n) buf[n] = (unsigned char)name[n] < 0x20 || name[n] == 0x7f ? '?' : name[n];
-    if (name && name[n]) {
-        memcpy(buf + n, "...", 3);
-        n += 3;
-    }
-    buf[n] = '\0';
-    return buf;
-}
-
 /* Reads one tensor entry of the header. */
 static graf_status parse_entry(const char *path, const cJSON *item, const unsigned char *data,
                                size_t data_size, graf_file_tensor *t, char *err, size_t err_len)
 {
-    char name[72];
-    shown(item->string, name);
+    char name[GRAF_IO_SHOWN];
+    graf_io_shown(item->string, name);
     const cJSON *dtype = cJSON_GetObjectItemCaseSensitive(item, "dtype");
     const cJSON *shape = cJSON_GetObjectItemCaseSensitive(item, "shape");
     const cJSON *offs = cJSON_GetObjectItemCaseSensitive(item, "data_offsets");
@@ -165,9 +151,9 @@ static graf_status parse_entry(const char *path, const cJSON *item, const unsign
     size_t d = 0;
     while (d < N_DTYPES && strcmp(dtype_names[d], dtype->valuestring) != 0) ++d;
     if (d == N_DTYPES) {
-        char dtype_shown[72];
+        char dtype_shown[GRAF_IO_SHOWN];
         return graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: tensor '%s' has unsupported dtype '%s'",
-                            path, name, shown(dtype->valuestring, dtype_shown));
+                            path, name, graf_io_shown(dtype->valuestring, dtype_shown));
     }
     int ndim = cJSON_GetArraySize(shape);
     if (ndim > GRAF_FILE_MAX_DIMS)
@@ -218,10 +204,10 @@ static graf_status parse_metadata(const char *path, const cJSON *item, graf_safe
     if (!st->meta_keys || !st->meta_values)
         return graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s", path);
     for (const cJSON *m = item->child; m; m = m->next) {
-        char key[72];
+        char key[GRAF_IO_SHOWN];
         if (!cJSON_IsString(m))
             return graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: metadata '%s' is not a string", path,
-                                shown(m->string, key));
+                                graf_io_shown(m->string, key));
         /* Count each pair as soon as it is allocated so free() releases it. */
         st->meta_keys[st->meta_count] = dup_str(m->string);
         st->meta_values[st->meta_count] = dup_str(m->valuestring);
@@ -241,14 +227,14 @@ static graf_status check_coverage(const char *path, const graf_safetensors *st, 
     for (size_t i = 0; i < st->count; ++i) {
         const graf_file_tensor *t = &st->tensors[i];
         size_t begin = (size_t)((const unsigned char *)t->data - data);
-        char a[72], b[72];
+        char a[GRAF_IO_SHOWN], b[GRAF_IO_SHOWN];
         if (begin < expected)
             return graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: tensors '%s' and '%s' overlap", path,
-                                shown(st->tensors[i - 1].name, a), shown(t->name, b));
+                                graf_io_shown(st->tensors[i - 1].name, a), graf_io_shown(t->name, b));
         if (begin > expected)
             return graf_io_fail(err, err_len, GRAF_ERROR_PARSE,
                                 "%s: %zu unused data bytes before tensor '%s' (at offset %zu)", path,
-                                begin - expected, shown(t->name, a), begin);
+                                begin - expected, graf_io_shown(t->name, a), begin);
         expected = begin + t->nbytes;
     }
     if (expected != data_size)
@@ -310,10 +296,10 @@ graf_status graf_safetensors_load(const char *path, graf_safetensors **out, char
     int no_memory = 0;
     const char *dup = find_duplicate_key(root, &no_memory);
     if (dup || no_memory) {
-        char name[72];
+        char name[GRAF_IO_SHOWN];
         s = no_memory ? graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "%s", path)
                       : graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: key '%s' appears twice in the header",
-                                     path, shown(dup, name));
+                                     path, graf_io_shown(dup, name));
         goto fail;
     }
     const unsigned char *data = header + header_len;
