@@ -75,6 +75,7 @@ graf_cl_sources = files(
   'host/src/io/npy.c',
   'host/src/io/config.c',
   'host/src/io/image.cpp',
+  'host/src/io/image_anim.cpp',
   'host/src/models/generator.c',
   'host/src/models/generator_forward.c',
   'host/src/models/generator_config.c',
@@ -153,6 +154,7 @@ graf_cl_exe = executable('graf-cl',
 if get_option('examples')
   executable('relu_demo', files('examples/relu_demo.c'), dependencies: [graf_cl_dep])
   executable('render_demo', files('examples/render_demo.c'), dependencies: [graf_cl_dep, m_dep])
+  executable('rotate_demo', files('examples/rotate_demo.c'), dependencies: [graf_cl_dep, m_dep])
 endif
 
 subdir('bench')

@@ -32,9 +32,13 @@ PY
 cc "$ROOT/examples/render_demo.c" $($PC --cflags --libs graf_cl) -lm -o "$STAGE/render_demo"
 LD_LIBRARY_PATH="$($PC --variable=libdir graf_cl)" "$STAGE/render_demo" "$STAGE/g.safetensors" "$STAGE/view.png" 16
 [ -s "$STAGE/view.png" ] || { echo "install_check: render_demo wrote no PNG"; exit 1; }
+# The rotation example: the same checkpoint turned once around, an animated GIF.
+cc "$ROOT/examples/rotate_demo.c" $($PC --cflags --libs graf_cl) -lm -o "$STAGE/rotate_demo"
+LD_LIBRARY_PATH="$($PC --variable=libdir graf_cl)" "$STAGE/rotate_demo" "$STAGE/g.safetensors" "$STAGE/turn.gif" 16 6
+[ "$(head -c 6 "$STAGE/turn.gif")" = "GIF89a" ] || { echo "install_check: rotate_demo wrote no GIF"; exit 1; }
 kdir="$($PC --variable=kernel_dir graf_cl)"
 for f in "$ROOT"/kernels/*.cl*; do cmp -s "$f" "$kdir/$(basename "$f")" || { echo "install_check: $f not installed"; exit 1; }; done
-echo "install_check: installed library, header, pkg-config file, kernels and example: ok"
+echo "install_check: installed library, header, pkg-config file, kernels and examples: ok"
 
 if [ -n "$VENV" ]; then
   "$VENV/bin/python" -m pip install -q --no-deps --no-build-isolation --target "$STAGE/py" "$ROOT" >/dev/null
