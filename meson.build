@@ -147,6 +147,7 @@ graf_cl_exe = executable('graf-cl',
     'host/graf-cl/cmd_inspect.c',
     'host/graf-cl/cmd_render.c',
     'host/graf-cl/cmd_dataset.c',
+    'host/graf-cl/sample_images.c',
   ),
   dependencies: [graf_cl_dep, m_dep],
   install: true)
