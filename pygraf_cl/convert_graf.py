@@ -1,6 +1,7 @@
-"""Converts a GRAF checkpoint (model.pt) into a libgraf_cl safetensors file.
+"""Converts a GRAF checkpoint (model.pt) into a libgraf_cl safetensors file, and back.
 
     python -m pygraf_cl.convert_graf MODEL.pt OUT.safetensors
+    python -m pygraf_cl.convert_graf --to-torch CKPT.safetensors model.pt
 
 Tensor names are GRAF's PyTorch state-dict names with the module as prefix
 (generator.pts_linears.0.weight, generator_test.…, discriminator.main.0.weight_orig),
@@ -98,13 +99,140 @@ def convert(checkpoint, out_path):
     return len(tensors)
 
 
+# ------------------------------------------------------ safetensors → model.pt
+
+# GRAF's NeRF registers its layers in this order, so its state dict (and
+# named_parameters(), which the optimiser state indices follow) lists them so.
+_LAYER_ORDER = ("pts_linears", "views_linears", "feature_linear", "alpha_linear", "rgb_linear", "output_linear")
+_LEAF_ORDER = {"weight": 0, "weight_orig": 0, "bias": 1, "weight_u": 2, "weight_v": 3}
+_RMSPROP = {"alpha": 0.99, "eps": 1e-8, "weight_decay": 0, "momentum": 0, "centered": False}
+_GRAF_LR = {"g_optimizer": ("training.lr_g", 5e-4), "d_optimizer": ("training.lr_d", 1e-4)}
+
+
+def _state_dict_order(key):
+    parts = key.split(".")
+    head = _LAYER_ORDER.index(parts[0]) if parts[0] in _LAYER_ORDER else len(_LAYER_ORDER)
+    rest = [(0, int(p), "") if p.isdigit() else (1, _LEAF_ORDER.get(p, 9), p) for p in parts[1:]]
+    return head, parts[0], rest
+
+
+def _lr_now(prefix, config, iteration):
+    """GRAF's MultiStepLR after `iteration` steps: lr·gamma^(milestones passed)."""
+    key, default = _GRAF_LR[prefix]
+    base = float(config.get(key, default))
+    gamma = float(config.get("training.lr_anneal", 0.5))
+    milestones = [int(m) for m in str(config.get("training.lr_anneal_every", "50000,100000,200000")).split(",") if m]
+    return base, base * gamma ** sum(1 for m in milestones if m <= max(iteration, 0))
+
+
+def _optimiser_back(prefix, tensors, meta, n_params, config, iteration):
+    """A torch optimiser state dict from <prefix>.state.<i>.<key> tensors and
+    the param_groups metadata (torch's RMSprop defaults and GRAF's learning
+    rates when there is none)."""
+    import torch
+    state = {}
+    for name, value in tensors.items():
+        parts = name[len(prefix) + 1:].split(".")
+        if len(parts) != 3 or parts[0] != "state" or not parts[1].isdigit():
+            raise ConversionError(f"'{name}' is not {prefix}.state.<index>.<key>")
+        state.setdefault(int(parts[1]), {})[parts[2]] = value
+    scalars = json.loads(meta.get(f"{prefix}.scalars", "{}"))
+    for name, value in scalars.items():
+        parts = name[len(prefix) + 1:].split(".")
+        if len(parts) == 3 and parts[1].isdigit():
+            state.setdefault(int(parts[1]), {})[parts[2]] = value
+    if f"{prefix}.param_groups" in meta:
+        groups = json.loads(meta[f"{prefix}.param_groups"])
+    else:
+        initial, lr = _lr_now(prefix, config, iteration)
+        groups = [dict(_RMSPROP, lr=lr, initial_lr=initial, foreach=None, maximize=False, differentiable=False,
+                       capturable=False, params=list(range(n_params)))]
+    n_group = sum(len(g.get("params", [])) for g in groups)
+    for index, entry in state.items():
+        if index >= n_group:
+            raise ConversionError(f"'{prefix}.state.{index}' has no parameter (the optimiser has {n_group})")
+        if "square_avg" not in entry:
+            raise ConversionError(f"'{prefix}.state.{index}' has no square_avg")
+        # torch's RMSprop counts steps in every state entry; one per iteration here.
+        entry.setdefault("step", torch.tensor(float(max(iteration, 0))))
+    return {"state": dict(sorted(state.items())), "param_groups": groups}
+
+
+def to_torch(checkpoint, out_path):
+    """Reads a libgraf_cl checkpoint and writes GRAF's model.pt dict
+    atomically; returns the tensor count. GRAF's `it` is the index of the
+    last finished iteration: metadata `iteration` (iterations done) − 1."""
+    import torch
+    from safetensors import safe_open
+    try:
+        with safe_open(checkpoint, "pt") as f:
+            meta = f.metadata() or {}
+            tensors = {name: f.get_tensor(name) for name in f.keys()}
+    except FileNotFoundError:
+        raise ConversionError(f"{checkpoint}: no such file")
+    except Exception as e:  # safetensors raises its own kinds for foreign/truncated files
+        raise ConversionError(f"{checkpoint}: not a readable safetensors file ({type(e).__name__}: "
+                              f"{str(e).splitlines()[0] if str(e) else 'no detail'})")
+    if not any(name.startswith("generator.") for name in tensors):
+        raise ConversionError(f"{checkpoint}: no 'generator.*' tensors (a libgraf_cl checkpoint has them)")
+    try:
+        config = json.loads(meta["config"]) if "config" in meta else {}
+    except ValueError:
+        raise ConversionError(f"{checkpoint}: metadata 'config' is not JSON")
+    if "iteration" in meta:
+        iteration = int(meta["iteration"])
+        it = iteration - 1
+    else:
+        it = int(meta.get("it", -1))
+        iteration = it + 1
+    out = {}
+    for module in MODULES:
+        part = {k[len(module) + 1:]: v for k, v in tensors.items() if k.startswith(module + ".")}
+        if part:
+            out[module] = {k: part[k] for k in sorted(part, key=_state_dict_order)}
+    n_params = {"g_optimizer": len(out.get("generator", {})),
+                "d_optimizer": sum(1 for k in out.get("discriminator", {}) if not k.endswith(("_u", "_v")))}
+    for opt in OPTIMISERS:
+        part = {k: v for k, v in tensors.items() if k.startswith(opt + ".")}
+        if part or f"{opt}.param_groups" in meta or n_params[opt]:
+            try:
+                out[opt] = _optimiser_back(opt, part, meta, n_params[opt], config, iteration)
+            except (ValueError, TypeError) as e:  # unreadable JSON or numbers in the metadata
+                raise ConversionError(f"{checkpoint}: {opt} metadata: {e}")
+            except ConversionError as e:
+                raise ConversionError(f"{checkpoint}: {e}")
+    if "epoch_idx" in meta:
+        epoch = int(meta["epoch_idx"])
+    else:  # GRAF counts epochs of len(files) // batch_size batches (drop_last)
+        files = json.loads(meta.get("dataset.files", "[]"))
+        per_epoch = len(files) // int(config.get("training.batch_size", 8)) if files else 0
+        epoch = (iteration - 1) // per_epoch if per_epoch and iteration > 0 else -1
+    out.update(it=it, epoch_idx=epoch, fid_best=float(meta.get("fid_best", "inf")),
+               kid_best=float(meta.get("kid_best", "inf")))
+    folder = os.path.dirname(os.path.abspath(out_path))
+    fd, tmp = tempfile.mkstemp(prefix=os.path.basename(out_path) + ".tmp-", dir=folder)
+    os.close(fd)
+    try:
+        torch.save(out, tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, out_path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return len(tensors)
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
-    if len(argv) != 2 or argv[0] in ("-h", "--help"):
-        print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
+    back = bool(argv) and argv[0] == "--to-torch"
+    if back:
+        argv = argv[1:]
+    if len(argv) != 2 or argv[0] in ("-h", "--help") or argv[0].startswith("--"):
+        print("\n".join(line.strip() for line in __doc__.strip().splitlines()[2:4]), file=sys.stderr)
         return 2
     try:
-        n = convert(argv[0], argv[1])
+        n = to_torch(argv[0], argv[1]) if back else convert(argv[0], argv[1])
     except ConversionError as e:
         print(f"convert_graf: error: {e}", file=sys.stderr)
         return 2
