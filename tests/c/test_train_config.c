@@ -224,7 +224,7 @@ static void test_bad_values(void)
     rejects("data.imsize=4294967360", "data.imsize", "4294967360"); /* 2^32 + 64: no 32-bit wrap to 64 */
     rejects("data.imsize=64.5", "data.imsize", "64.5");
     rejects("training.batch_size=18446744073709551617", "training.batch_size", "18446744073709551617");
-    rejects("data.fov=180", "data.fov", "180");
+    rejects("data.fov=180", "--set 'data.fov=180'", "(0, 180)");
     rejects("data.fov=nan", "data.fov", "nan");
     rejects("data.radius=0", "data.radius", "'0'");
     rejects("data.radius=10,9", "data.radius", "10,9");

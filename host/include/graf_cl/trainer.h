@@ -132,7 +132,9 @@ GRAF_API graf_status graf_train_config_load(const char *path, const char *const 
 GRAF_API graf_status graf_train_config_validate(const graf_train_config *cfg, char *err,
                                                 size_t err_len);
 /* The resolved config as JSON {"data.imsize": "64", …} (every key, GRAF's
- * names); free() the string. NULL when out of memory. */
+ * names; keys without effect here are left out); free() the string. NULL
+ * when out of memory. Passing every pair as a "key=value" override to
+ * graf_train_config_load(NULL, …) rebuilds the config. */
 GRAF_API char *graf_train_config_to_json(const graf_train_config *cfg);
 /* focal length in pixels at `size` for cfg->fov (graf.md §2.1). */
 GRAF_API double graf_train_config_focal(const graf_train_config *cfg, size_t size);

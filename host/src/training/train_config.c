@@ -34,10 +34,12 @@ typedef struct spec {
     const char *key;
     kind kind;
     size_t offset, size; /* the field (size: strings only) */
-    double lo, hi;       /* inclusive range of numbers … */
-    int lo_open;         /* … except lo itself when set */
+    double lo, hi;       /* range of numbers, inclusive … */
+    int open;            /* … except lo (OPEN_LO) or hi (OPEN_HI) */
 } spec;
 
+#define OPEN_LO 1
+#define OPEN_HI 2
 #define F(member) offsetof(graf_train_config, member), sizeof(((graf_train_config *)0)->member)
 #define NONE 0, 0
 #define ANY -HUGE_VAL, HUGE_VAL, 0
@@ -50,10 +52,10 @@ static const spec SPECS[] = {
     {"data.type", K_STRING, F(data_type), ANY},
     {"data.imsize", K_UINT, F(imsize), 1, 4096, 0},
     {"data.white_bkgd", K_BOOL, F(generator.white_background), ANY},
-    {"data.near", K_DOUBLE, F(generator.near), 0, HUGE_VAL, 1},
-    {"data.far", K_DOUBLE, F(generator.far), 0, HUGE_VAL, 1},
+    {"data.near", K_DOUBLE, F(generator.near), 0, HUGE_VAL, OPEN_LO},
+    {"data.far", K_DOUBLE, F(generator.far), 0, HUGE_VAL, OPEN_LO},
     {"data.radius", K_SPECIAL, NONE, ANY},
-    {"data.fov", K_DOUBLE, F(fov), 0, 180, 1},
+    {"data.fov", K_DOUBLE, F(fov), 0, 180, OPEN_LO | OPEN_HI},
     {"data.orthographic", K_SPECIAL, NONE, ANY},
     {"data.umin", K_DOUBLE, F(poses.umin), ANY},
     {"data.umax", K_DOUBLE, F(poses.umax), ANY},
@@ -80,8 +82,8 @@ static const spec SPECS[] = {
     {"z_dist.type", K_SPECIAL, NONE, ANY},
     {"z_dist.dim", K_UINT, F(generator.z_dim), 1, 4096, 0},
     {"z_dist.dim_appearance", K_UINT, F(generator.dim_appearance), 0, 4096, 0},
-    {"ray_sampler.min_scale", K_DOUBLE, F(min_scale), 0, 1, 1},
-    {"ray_sampler.max_scale", K_DOUBLE, F(max_scale), 0, 1, 1},
+    {"ray_sampler.min_scale", K_DOUBLE, F(min_scale), 0, 1, OPEN_LO},
+    {"ray_sampler.max_scale", K_DOUBLE, F(max_scale), 0, 1, OPEN_LO},
     {"ray_sampler.scale_anneal", K_DOUBLE, F(scale_anneal), ANY},
     {"ray_sampler.N_samples", K_SPECIAL, NONE, ANY},
     {"discriminator.ndf", K_SPECIAL, NONE, ANY},
@@ -96,7 +98,7 @@ static const spec SPECS[] = {
     {"training.netchunk", K_IGNORE_INT, NONE, 1, (double)LONG_MAX, 0},
     {"training.lr_g", K_DOUBLE, F(lr_g), 0, HUGE_VAL, 0},
     {"training.lr_d", K_DOUBLE, F(lr_d), 0, HUGE_VAL, 0},
-    {"training.lr_anneal", K_DOUBLE, F(lr_anneal), 0, HUGE_VAL, 1},
+    {"training.lr_anneal", K_DOUBLE, F(lr_anneal), 0, HUGE_VAL, OPEN_LO},
     {"training.lr_anneal_every", K_SPECIAL, NONE, ANY},
     {"training.equalize_lr", K_IGNORE_BOOL, NONE, ANY},
     {"training.gan_type", K_SPECIAL, NONE, ANY},
@@ -264,19 +266,21 @@ static graf_status bad(const reader *r, const char *what)
 static void describe_range(const spec *s, int integer, char *out, size_t n)
 {
     const char *type = integer ? "an integer" : "a number";
-    int has_lo = isfinite(s->lo), has_hi = isfinite(s->hi);
+    /* the long range's ends (±9.2e18) stand for "no bound" */
+    int has_lo = isfinite(s->lo) && s->lo > -9e18, has_hi = isfinite(s->hi) && s->hi < 9e18;
+    int open_lo = s->open & OPEN_LO, open_hi = s->open & OPEN_HI;
     if (has_lo && has_hi)
-        snprintf(out, n, "%s in %s%.15g, %.15g]", type, s->lo_open ? "(" : "[", s->lo, s->hi);
+        snprintf(out, n, "%s in %s%.15g, %.15g%s", type, open_lo ? "(" : "[", s->lo, s->hi, open_hi ? ")" : "]");
     else if (has_lo)
-        snprintf(out, n, "%s %s %.15g", type, s->lo_open ? ">" : "≥", s->lo);
+        snprintf(out, n, "%s %s %.15g", type, open_lo ? ">" : "≥", s->lo);
     else
         snprintf(out, n, "%s", integer ? "an integer" : "a finite number");
 }
 
 static int in_range(const spec *s, double v)
 {
-    if (s->lo_open ? !(v > s->lo) : !(v >= s->lo)) return 0;
-    return v <= s->hi;
+    if ((s->open & OPEN_LO) ? !(v > s->lo) : !(v >= s->lo)) return 0;
+    return (s->open & OPEN_HI) ? v < s->hi : v <= s->hi;
 }
 
 static graf_status read_long(const reader *r, const spec *s, long *out)
@@ -287,7 +291,7 @@ static graf_status read_long(const reader *r, const spec *s, long *out)
     /* the range test in long arithmetic: no rounding through double at the ends */
     if ((isfinite(s->lo) && s->lo > (double)LONG_MIN && *out < (long)s->lo) ||
         (isfinite(s->hi) && s->hi < (double)LONG_MAX && *out > (long)s->hi) ||
-        (s->lo_open && *out == (long)s->lo))
+        ((s->open & OPEN_LO) && *out == (long)s->lo) || ((s->open & OPEN_HI) && *out == (long)s->hi))
         return bad(r, what);
     return GRAF_SUCCESS;
 }
