@@ -239,7 +239,7 @@ static void test_bad_values(void)
     rejects("z_dist.type=uniform", "z_dist.type", "uniform");
     rejects("z_dist.dim_appearance=300", "dim_appearance", "300");
     rejects("ray_sampler.N_samples=1000", "ray_sampler.N_samples", "1000");
-    rejects("ray_sampler.N_samples=256", "ray_sampler.N_samples", "256"); /* 16²: GRAF's D takes 32, 64, 128 */
+    rejects("ray_sampler.N_samples=64", "ray_sampler.N_samples", "64"); /* 8²: no discriminator for it */
     rejects("ray_sampler.min_scale=0", "ray_sampler.min_scale", "'0'");
     rejects("training.gan_type=wgan", "training.gan_type", "wgan");
     rejects("training.reg_type=wgangp", "training.reg_type", "wgangp");
