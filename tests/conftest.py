@@ -7,14 +7,14 @@ import pytest
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from oracle import Oracle, pocl_queue  # noqa: E402
+from oracle import Oracle, pocl_queue, skip_unless_ci  # noqa: E402
 
 
 @pytest.fixture(scope="session")
 def queue():
     q = pocl_queue()
     if q is None:
-        pytest.skip("no OpenCL CPU device (install pocl-opencl-icd)")
+        skip_unless_ci("no OpenCL CPU device (install pocl-opencl-icd)")
     return q
 
 

@@ -1,6 +1,8 @@
 # C tests (suite 'c') and the pytest suite (suite 'python').
 c_test_env = environment()
 c_test_env.set('POCL_KERNEL_CACHE', '1')
+# Under meson a missing device or extension fails instead of skipping (check.h).
+c_test_env.set('GRAF_CL_BUILD_DIR', meson.project_build_root())
 
 # One line per C test (tests/c/<name>.c).
 c_tests = [

@@ -180,6 +180,30 @@ class Oracle:
         raise HarnessFailure(f"{message} [seed {self.seed}; replay with GRAF_TEST_SEED={self.seed}]")
 
 
+def under_ci():
+    """True under meson (which sets GRAF_CL_BUILD_DIR) or CI (CI=true): there a
+    missing device, extension or binary is a failure, never a quiet skip."""
+    return bool(os.environ.get("GRAF_CL_BUILD_DIR")) or os.environ.get("CI", "").lower() == "true"
+
+
+def skip_unless_ci(reason):
+    """pytest.skip(reason) on a developer's machine; pytest.fail under CI."""
+    import pytest
+    if under_ci():
+        pytest.fail(f"{reason} (a failure, not a skip: GRAF_CL_BUILD_DIR or CI=true is set)")
+    pytest.skip(reason)
+
+
+def build_path(*parts):
+    """A file in the build folder (GRAF_CL_BUILD_DIR, default build/), or a skip
+    (a failure under CI) saying it is not built."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    path = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(root, "build")), *parts)
+    if not os.path.exists(path):
+        skip_unless_ci(f"{os.path.join(*parts)} not built at {path} (set GRAF_CL_BUILD_DIR)")
+    return path
+
+
 # Sizes every element-wise kernel is tried at: 1, primes, just off multiples
 # of the work-group size (64), and one spanning many groups.
 ODD_SIZES = (1, 7, 33, 63, 65, 1000, 4097)
@@ -190,7 +214,11 @@ def pocl_queue():
     if os.environ.get("GRAF_CL_DEVICE"):
         from pygraf_cl.program import default_queue
         return default_queue()
-    for platform in cl.get_platforms():
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error:  # no ICD at all: PLATFORM_NOT_FOUND_KHR
+        return None
+    for platform in platforms:
         if "portable" in platform.name.lower() or "pocl" in platform.name.lower():
             return cl.CommandQueue(cl.Context(platform.get_devices()[:1]))
     return None

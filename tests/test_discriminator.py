@@ -69,13 +69,12 @@ def test_state_dict_round_trip(queue, oracle):
     d.load_state_dict(ck, prefix="discriminator.")
 
 
-@pytest.mark.parametrize("dtype", (np.float32, np.float64), ids=lambda d: np.dtype(d).name)
-@pytest.mark.parametrize("B", (1, 3, 8))
+# float64 at one batch size keeps the run short.
+@pytest.mark.parametrize("B,dtype", [(1, np.float32), (3, np.float32), (8, np.float32), (3, np.float64)],
+                         ids=("1-float32", "3-float32", "8-float32", "3-float64"))
 def test_train_step_matches_torch(queue, oracle, B, dtype):
     """GRAF's D step (real forward+backward, then fake) and the G loss's
     input gradient, with u, v updated by each training forward."""
-    if dtype == np.float64 and B != 3:
-        pytest.skip("float64 at one batch size keeps the run short")
     seed, rng = oracle.seed, oracle.rng
     m, d = make_pair(queue, seed, dtype=dtype)
     xr_h, xf_h = rng.uniform(-1, 1, (2, B, 3, 32, 32))

@@ -35,17 +35,14 @@ from safetensors.torch import save_file
 
 from discriminator_torch import (assert_close, logit_floor, check_masks, lrelu_indices, rel_err, run_torch,
                                  torch_discriminator, torch_r1)
+from oracle import build_path
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NORMS = {"pixel": "graf", "image": "image"}  # probe name -> torch_r1 name
 
 
 def _probe():
-    exe = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build")), "tests",
-                       "discriminator_probe")
-    if not os.path.exists(exe):
-        pytest.skip(f"discriminator_probe not built at {exe}")
-    return exe
+    return build_path("tests", "discriminator_probe")
 
 
 class Case:

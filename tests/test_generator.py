@@ -13,6 +13,7 @@ from safetensors.numpy import load_file
 from safetensors.torch import save_file
 
 import graf_torch as gt
+from oracle import build_path
 
 # Gradients are compared with 4 position frequencies instead of GRAF's 10:
 # the encoding multiplies float32 points by up to 2^(L−1), so at L = 10 the
@@ -28,10 +29,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _probe():
-    exe = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build")), "tests", "generator_probe")
-    if not os.path.exists(exe):
-        pytest.skip(f"generator_probe not built at {exe}")
-    return exe
+    return build_path("tests", "generator_probe")
 
 
 def _case(oracle, depth=4, width=32, skip=1, z_shape=8, z_app=8, width_views=16, B=2):

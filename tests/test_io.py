@@ -11,15 +11,13 @@ import torch
 from safetensors.numpy import load_file, save_file
 
 from pygraf_cl.convert_graf import convert
+from oracle import build_path
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _graf_cl():
-    exe = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build")), "graf-cl")
-    if not os.path.exists(exe):
-        pytest.skip(f"graf-cl not built at {exe}")
-    return exe
+    return build_path("graf-cl")
 
 
 def _inspect(*paths):

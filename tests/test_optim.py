@@ -23,7 +23,7 @@ import pytest
 import torch
 
 import pygraf_cl.optim as opt
-from oracle import TOLERANCES
+from oracle import TOLERANCES, build_path
 
 DTYPES = (np.float32, np.float64)
 SIZES = (1, 7, 33, 65, 1000)
@@ -57,10 +57,7 @@ class CLib:
     P, D, T, E = ctypes.c_void_p, ctypes.c_double, ctypes.POINTER(GrafTensor), ctypes.c_void_p
 
     def __init__(self, queue):
-        build = os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build"))
-        path = os.path.join(build, "libgraf_cl.so")
-        if not os.path.exists(path):
-            pytest.skip(f"libgraf_cl.so not built at {path} (set GRAF_CL_BUILD_DIR)")
+        path = build_path("libgraf_cl.so")
         self.lib = lib = ctypes.CDLL(path)
         P, D, T, E = self.P, self.D, self.T, self.E
         sigs = {

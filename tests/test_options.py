@@ -11,16 +11,13 @@ import pytest
 
 from pygraf_cl.options import FEATURES, BuildOptions
 from pygraf_cl.program import kernel_dir, load_source, random123_dir
+from oracle import build_path
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _graf_cl():
-    build = os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build"))
-    exe = os.path.join(build, "graf-cl")
-    if not os.path.exists(exe):
-        pytest.skip(f"graf-cl not built at {exe} (set GRAF_CL_BUILD_DIR)")
-    return exe
+    return build_path("graf-cl")
 
 
 def _c_string(opts):

@@ -11,6 +11,7 @@ import torch
 from safetensors.torch import save_file
 
 import graf_torch as gt
+from oracle import build_path
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -20,10 +21,7 @@ SMALL = dict(depth=4, width=32, skip=1, multires=10, multires_views=4, z_shape=8
 
 
 def _graf_cl():
-    exe = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build")), "graf-cl")
-    if not os.path.exists(exe):
-        pytest.skip(f"graf-cl not built at {exe}")
-    return exe
+    return build_path("graf-cl")
 
 
 def _net(spec, seed, use_viewdirs=True):

@@ -12,6 +12,7 @@ import pytest
 import torch
 
 import pygraf_cl.scene as sc
+from oracle import build_path
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DTYPES = (np.float32, np.float64)
@@ -735,10 +736,7 @@ def test_specialised_equals_neutralised(queue, effect):
 
 # ============================================================ datasets (CLI)
 def graf_cl():
-    exe = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build")), "graf-cl")
-    if not os.path.exists(exe):
-        pytest.skip(f"graf-cl not built at {exe}")
-    return exe
+    return build_path("graf-cl")
 
 
 def dataset(*args, check=True):

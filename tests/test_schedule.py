@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from oracle import fresh_seed
+from oracle import fresh_seed, build_path
 from pygraf_cl.schedule import MultiStepLR, ReduceLROnPlateau, multistep_lr
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -221,11 +221,7 @@ def test_torch_rejects_factor_one_too():
 # ------------------------------------------------------- C vs pygraf_cl
 
 def _c_exe():
-    build = os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build"))
-    exe = os.path.join(build, "tests", "test_schedule")
-    if not os.path.exists(exe):
-        pytest.skip(f"tests/test_schedule not built at {exe} (set GRAF_CL_BUILD_DIR)")
-    return exe
+    return build_path("tests", "test_schedule")
 
 
 def _c_batch(commands):

@@ -1,4 +1,5 @@
-/* check.h — the few macros the C tests share. Exit 77 tells meson "skipped". */
+/* check.h — the few macros the C tests share. Exit 77 tells meson "skipped"
+ * (never under CI: see test_skip_code). */
 #ifndef GRAF_TEST_CHECK_H
 #define GRAF_TEST_CHECK_H
 
@@ -6,6 +7,7 @@
 
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 static int check_failures = 0;
 
@@ -27,14 +29,34 @@ static int check_failures = 0;
         }                                                                                      \
     } while (0)
 
+/* Under meson (GRAF_CL_BUILD_DIR set) or CI (CI=true) a missing device or
+ * extension fails the test; elsewhere it is a skip. */
+static inline int test_under_ci(void)
+{
+    const char *build = getenv("GRAF_CL_BUILD_DIR"), *ci = getenv("CI");
+    return (build && *build) || (ci && (!strcmp(ci, "true") || !strcmp(ci, "TRUE")));
+}
+
+/* Exit code for "this machine cannot run the test": 77 (meson's skip), or 1
+ * under CI. */
+static inline int test_skip_code(const char *why)
+{
+    if (test_under_ci()) {
+        fprintf(stderr, "%s: a failure, not a skip (GRAF_CL_BUILD_DIR or CI=true is set)\n", why);
+        return 1;
+    }
+    fprintf(stderr, "%s: skipping\n", why);
+    return 77;
+}
+
 /* A context on the default device, or exit 77 when the machine has none. */
 static inline graf_context *test_context_or_skip(void)
 {
     graf_context *ctx = NULL;
     graf_status st = graf_context_create_default(NULL, &ctx);
     if (st == GRAF_ERROR_NO_PLATFORM || st == GRAF_ERROR_NO_DEVICE) {
-        fprintf(stderr, "no OpenCL device: skipping (%s)\n", graf_status_string(st));
-        exit(77);
+        fprintf(stderr, "no OpenCL device (%s)\n", graf_status_string(st));
+        exit(test_skip_code("no OpenCL device"));
     }
     if (st != GRAF_SUCCESS) {
         fprintf(stderr, "context creation failed: %s\n", graf_status_string(st));

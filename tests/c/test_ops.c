@@ -103,11 +103,11 @@ int main(void)
     cl_platform_id platform;
     cl_uint np = 0;
     if (clGetPlatformIDs(1, &platform, &np) != CL_SUCCESS || np == 0) {
-        fprintf(stderr, "no OpenCL platform: skipping\n");
-        return 77;
+        return test_skip_code("no OpenCL platform");
     }
     cl_device_id device;
-    if (clGetDeviceIDs(platform, CL_DEVICE_TYPE_ALL, 1, &device, NULL) != CL_SUCCESS) return 77;
+    if (clGetDeviceIDs(platform, CL_DEVICE_TYPE_ALL, 1, &device, NULL) != CL_SUCCESS)
+        return test_skip_code("no OpenCL device");
     cl_int err;
     cl_context cl = clCreateContext(NULL, 1, &device, NULL, NULL, &err);
     cl_command_queue q = clCreateCommandQueue(cl, device, 0, &err);

@@ -349,9 +349,8 @@ int main(void)
         test_composite_gradient(GRAF_FEATURE_WHITE_BACKGROUND | GRAF_FEATURE_DENSITY_NOISE);
         test_composite_gradient(GRAF_FEATURE_STABLE_COMPOSITING | GRAF_FEATURE_WHITE_BACKGROUND |
                                 GRAF_FEATURE_DENSITY_NOISE);
-    } else {
-        fprintf(stderr, "no fp64: compositing checks skipped\n");
     }
     graf_context_release(ctx);
+    if (!fp64) return check_failures ? 1 : test_skip_code("no cl_khr_fp64: compositing checks not run");
     return check_report("test_rendering");
 }
