@@ -76,6 +76,7 @@ graf_cl_sources = files(
   'host/src/io/config.c',
   'host/src/io/image.cpp',
   'host/src/io/image_anim.cpp',
+  'host/src/io/image_resize.cpp',
   'host/src/models/generator.c',
   'host/src/models/generator_forward.c',
   'host/src/models/generator_config.c',
@@ -110,6 +111,7 @@ graf_cl_sources = files(
   'host/src/scene/render.c',
   'host/src/scene/dataset.c',
   'host/src/training/train_config.c',
+  'host/src/training/image_folder.c',
 )
 
 graf_cl_lib = both_libraries('graf_cl', graf_cl_sources, embedded_kernels_c,

@@ -29,6 +29,7 @@ endforeach
 # Helper programs the pytest suite drives (not tests themselves).
 executable('generator_probe', files('c/generator_probe.c'), dependencies: [graf_cl_dep, m_dep])
 executable('discriminator_probe', files('c/discriminator_probe.c'), dependencies: [graf_cl_dep, m_dep])
+executable('image_folder_probe', files('c/image_folder_probe.c'), dependencies: [graf_cl_dep])
 
 if get_option('python_tests')
   pytest_env = environment()
