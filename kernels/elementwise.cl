@@ -31,3 +31,31 @@ __kernel void image_hflip(const ulong n, const ulong per_image, const ulong w, c
     const ulong src = u[u_off + b] < p ? i - col + (w - 1 - col) : i;
     y[y_off + i] = x[x_off + src];
 }
+
+/* Per-image transposes between the generator's ray layout and the
+ * discriminator's NCHW images (GRAF's rgb.view(B, K, K, 3).permute(0, 3, 1, 2)
+ * after its ×2 − 1):
+ *   rays_to_nchw:  y[b][c][p] = alpha · x[b][p][c] + beta
+ *   nchw_to_rays:  x[b][p][c] = alpha · y[b][c][p]      (the backward: beta drops out)
+ * n = B·P·C output elements; one work-item per output element (a gather). */
+__kernel void rays_to_nchw(const ulong n, const ulong P, const ulong C, const real alpha,
+                           const real beta, __global const real *x, const ulong x_off,
+                           __global real *y, const ulong y_off)
+{
+    const size_t i = get_global_id(0);
+    if (i >= n) return;
+    const ulong per_image = P * C, b = i / per_image, r = i % per_image;
+    const ulong c = r / P, p = r % P;
+    y[y_off + i] = fma(alpha, x[x_off + b * per_image + p * C + c], beta);
+}
+
+__kernel void nchw_to_rays(const ulong n, const ulong P, const ulong C, const real alpha,
+                           __global const real *y, const ulong y_off,
+                           __global real *x, const ulong x_off)
+{
+    const size_t i = get_global_id(0);
+    if (i >= n) return;
+    const ulong per_image = P * C, b = i / per_image, r = i % per_image;
+    const ulong p = r / C, c = r % C;
+    x[x_off + i] = alpha * y[y_off + b * per_image + c * P + p];
+}

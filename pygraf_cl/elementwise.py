@@ -75,3 +75,40 @@ def image_hflip(x, u, p, out=None):
       np.uint64(w), real(x.dtype, p), *buffer_and_offset(x, "x"), *buffer_and_offset(u, "u"),
       *buffer_and_offset(out, "out"))
     return out
+
+
+def _layout(name, src, P, C, alpha, beta, out, src_name, dst_name):
+    if src.dtype not in (np.float32, np.float64):
+        raise TypeError(f"{name}: '{src_name}' must be float32 or float64, is {src.dtype}")
+    P, C = int(P), int(C)
+    if P < 1 or C < 1:
+        raise ValueError(f"{name}: P and C must be >= 1, got {P}, {C}")
+    if src.size % (P * C):
+        raise ValueError(f"{name}: '{src_name}' has {src.size} elements, not a multiple of P*C = {P * C}")
+    B = src.size // (P * C)
+    scalars = (alpha,) if beta is None else (alpha, beta)
+    for v in scalars:
+        if not _finite_in(float(v), src.dtype):
+            raise ValueError(f"{name}: alpha and beta must be finite in {src.dtype}, got {v}")
+    out = cla.empty(src.queue, (B, C, P) if dst_name == "y" else (B, P, C), src.dtype) if out is None else out
+    check_same([src, out], [src_name, dst_name])
+    if _overlaps(out, src):
+        raise ValueError(f"{name}: '{dst_name}' overlaps '{src_name}'")
+    if src.size == 0:
+        return out
+    k = get_kernel(src.context, "elementwise", name, BuildOptions(dtype=src.dtype))
+    k(src.queue, (round_up(src.size, WG),), (WG,), np.uint64(src.size), np.uint64(P), np.uint64(C),
+      *(real(src.dtype, float(v)) for v in scalars), *buffer_and_offset(src, src_name),
+      *buffer_and_offset(out, dst_name))
+    return out
+
+
+def rays_to_nchw(x, P, C, alpha=1.0, beta=0.0, out=None):
+    """out[b, c, p] = alpha * x[b, p, c] + beta: the generator's rays [B, P, C]
+    as discriminator images [B, C, P] (GRAF: alpha 2, beta -1). Returns out."""
+    return _layout("rays_to_nchw", x, P, C, alpha, beta, out, "x", "y")
+
+
+def nchw_to_rays(y, P, C, alpha=1.0, out=None):
+    """out[b, p, c] = alpha * y[b, c, p]: rays_to_nchw's backward. Returns out."""
+    return _layout("nchw_to_rays", y, P, C, alpha, None, out, "y", "x")

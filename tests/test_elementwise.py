@@ -241,3 +241,63 @@ def test_c_rejects_bad_arguments(queue, clib):  # noqa: F811
             c_call(clib, *args)
         assert info.value.status == status, (args[0], info.value)
         assert words in info.value.message, (args[0], info.value.message)
+
+
+# ------------------------------------------------ rays <-> NCHW transposes
+# Forward: fma(alpha, x, beta) on dtype-rounded scalars: one rounding of the
+# result, within the default forward rtol; atol covers cancellation against
+# beta (u·|alpha x|, as axpby). Backward: one product, the same bound.
+LAYOUTS = [(1, 1, 1), (2, 9, 3), (3, 256, 3), (1, 65, 4), (5, 17, 1), (2, 1024, 3)]
+
+
+@pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
+@pytest.mark.parametrize("B,P,C", LAYOUTS)
+def test_rays_to_nchw_and_back(oracle, B, P, C, dtype):
+    x = oracle.randn(B, P, C)
+    for alpha, beta in ((2.0, -1.0), (1.0, 0.0), (-0.7, 0.25)):
+        a, b = _scalar(dtype, alpha), _scalar(dtype, beta)
+        tol = _axpby_tol(dtype, a, x)
+        oracle.check(lambda x, y: ew.rays_to_nchw(x, P, C, alpha, beta, out=y),
+                     lambda x: {"y": a * x.permute(0, 2, 1) + b}, {"x": x}, {"y": (B, C, P)},
+                     dtype=dtype, tol=tol)
+        g = oracle.randn(B, C, P)
+        oracle.check(lambda g, x: ew.nchw_to_rays(g, P, C, alpha, out=x),
+                     lambda g: {"x": a * g.permute(0, 2, 1)}, {"g": g}, {"x": (B, P, C)},
+                     dtype=dtype, tol=_axpby_tol(dtype, a, g))
+
+
+def test_nchw_to_rays_is_the_adjoint(oracle, queue):
+    """<rays_to_nchw(x), g> = <x, nchw_to_rays(g)> with alpha 2, beta 0."""
+    x = cla.to_device(queue, oracle.randn(3, 20, 3))
+    g = cla.to_device(queue, oracle.randn(3, 3, 20))
+    lhs = float(np.sum(ew.rays_to_nchw(x, 20, 3, 2.0, 0.0).get() * g.get()))
+    rhs = float(np.sum(x.get() * ew.nchw_to_rays(g, 20, 3, 2.0).get()))
+    assert np.isclose(lhs, rhs, rtol=1e-12, atol=1e-12)
+
+
+def test_c_rays_to_nchw(oracle, queue, clib):  # noqa: F811
+    fwd = clib.lib.graf_rays_to_nchw
+    fwd.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_size_t, ctypes.c_size_t, ctypes.c_double,
+                    ctypes.c_double, ctypes.POINTER(GrafTensor), ctypes.POINTER(GrafTensor), ctypes.c_void_p]
+    bwd = clib.lib.graf_nchw_to_rays
+    bwd.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_size_t, ctypes.c_size_t, ctypes.c_double,
+                    ctypes.POINTER(GrafTensor), ctypes.POINTER(GrafTensor), ctypes.c_void_p]
+    B, P, C = 2, 33, 3
+
+    def run_fwd(x, y):
+        assert fwd(clib.ctx, B, P, C, 2.0, -1.0, _c_tensor(x), _c_tensor(y), None) == 0
+
+    def run_bwd(g, x):
+        assert bwd(clib.ctx, B, P, C, 2.0, _c_tensor(g), _c_tensor(x), None) == 0
+
+    x = oracle.randn(B, P, C)
+    oracle.check(run_fwd, lambda x: {"y": 2 * x.permute(0, 2, 1) - 1}, {"x": x}, {"y": (B, C, P)},
+                 dtype=np.float32, tol=_axpby_tol(np.float32, 2.0, x))
+    g = oracle.randn(B, C, P)
+    oracle.check(run_bwd, lambda g: {"x": 2 * g.permute(0, 2, 1)}, {"g": g}, {"x": (B, P, C)},
+                 dtype=np.float32, tol=_axpby_tol(np.float32, 2.0, g))
+    # A size mismatch is an error naming the tensors, not a launch.
+    xd = cla.to_device(queue, x.astype(np.float32))
+    short = cla.zeros(queue, (B, C, P - 1), np.float32)
+    st = fwd(clib.ctx, B, P, C, 2.0, -1.0, _c_tensor(xd), _c_tensor(short), None)
+    assert st != 0 and "'y'" in clib.lib.graf_context_last_error(clib.ctx).decode()

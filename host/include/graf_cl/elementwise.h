@@ -1,5 +1,5 @@
-/* graf_cl/elementwise.h — whole-tensor utilities: a scaled add and the
- * per-image horizontal flip. Include <graf_cl.h>. */
+/* graf_cl/elementwise.h — whole-tensor utilities: a scaled add, the
+ * per-image horizontal flip and the rays ↔ NCHW layout transposes. Include <graf_cl.h>. */
 #ifndef GRAF_CL_ELEMENTWISE_H
 #define GRAF_CL_ELEMENTWISE_H
 
@@ -30,6 +30,18 @@ GRAF_API graf_status graf_axpby(graf_context *ctx, double alpha, const graf_tens
  * (p > 1 flips every image of uniforms, p <= 0 none); a NaN u[b] copies image b. */
 GRAF_API graf_status graf_image_hflip(graf_context *ctx, const graf_tensor *x, const graf_tensor *u,
                                       double p, const graf_tensor *y, cl_event *event);
+
+/* Per-image layout transposes between the generator's rays and the
+ * discriminator's images (GRAF's rgb.view(B, K, K, 3).permute(0, 3, 1, 2)):
+ *   graf_rays_to_nchw: y[b][c][p] = alpha · x[b][p][c] + beta   (GRAF: alpha 2, beta −1)
+ *   graf_nchw_to_rays: x[b][p][c] = alpha · y[b][c][p]          (its backward: alpha 2)
+ * x [B][P][C] and y [B][C][P] dense, B·P·C elements each (their own shapes
+ * are not read), same dtype, not overlapping; P, C ≥ 1; alpha, beta finite. */
+GRAF_API graf_status graf_rays_to_nchw(graf_context *ctx, size_t B, size_t P, size_t C, double alpha,
+                                       double beta, const graf_tensor *x, const graf_tensor *y,
+                                       cl_event *event);
+GRAF_API graf_status graf_nchw_to_rays(graf_context *ctx, size_t B, size_t P, size_t C, double alpha,
+                                       const graf_tensor *y, const graf_tensor *x, cl_event *event);
 
 #ifdef __cplusplus
 }

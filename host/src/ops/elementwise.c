@@ -144,3 +144,56 @@ graf_status graf_image_hflip(graf_context *ctx, const graf_tensor *x, const graf
     if (a.st) return a.st;
     return graf_enqueue_1d(ctx, k, op, n, &o, event);
 }
+
+/* Shared by the two layout transposes: x [B][P][C] (rays), y [B][C][P] (NCHW). */
+static graf_status ew_layout(graf_context *ctx, const char *op, const graf_tensor *src, const char *src_name,
+                             const graf_tensor *dst, const char *dst_name, size_t B, size_t P, size_t C,
+                             double alpha, const double *beta, cl_event *event)
+{
+    if (!ctx) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "%s: context is NULL", op);
+    graf_status st = graf_check_dense(ctx, src, op, src_name);
+    if (!st) st = graf_check_dense(ctx, dst, op, dst_name);
+    if (st) return st;
+    if (dst->dtype != src->dtype)
+        return graf_fail(ctx, GRAF_ERROR_DTYPE_MISMATCH, "%s: '%s' dtype differs from '%s'", op, dst_name,
+                         src_name);
+    if (P == 0 || C == 0)
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: P and C must be >= 1 (got %zu, %zu)", op, P, C);
+    if (B && P * C > SIZE_MAX / B) return graf_fail(ctx, GRAF_ERROR_SIZE_OVERFLOW, "%s: B*P*C overflows", op);
+    const size_t n = B * P * C;
+    if (graf_tensor_numel(src) != n || graf_tensor_numel(dst) != n)
+        return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH,
+                         "%s: '%s' has %zu and '%s' %zu elements, B*P*C = %zu", op, src_name,
+                         graf_tensor_numel(src), dst_name, graf_tensor_numel(dst), n);
+    if (!ew_finite_in(alpha, src->dtype) || (beta && !ew_finite_in(*beta, src->dtype)))
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: alpha and beta must be finite in the dtype",
+                         op);
+    if (ew_overlaps(src, dst))
+        return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: '%s' overlaps '%s'", op, dst_name, src_name);
+    graf_build_options o = graf_build_options_default();
+    o.dtype = src->dtype;
+    cl_kernel k;
+    if ((st = graf_get_kernel(ctx, "elementwise", &o, op, &k))) return st;
+    graf_args a = {ctx, k, op, src->dtype, 0, GRAF_SUCCESS};
+    graf_arg_u64(&a, n);
+    graf_arg_u64(&a, P);
+    graf_arg_u64(&a, C);
+    graf_arg_real(&a, alpha);
+    if (beta) graf_arg_real(&a, *beta);
+    graf_arg_tensor(&a, src, NULL);
+    graf_arg_tensor(&a, dst, NULL);
+    if (a.st) return a.st;
+    return graf_enqueue_1d(ctx, k, op, n, &o, event);
+}
+
+graf_status graf_rays_to_nchw(graf_context *ctx, size_t B, size_t P, size_t C, double alpha, double beta,
+                              const graf_tensor *x, const graf_tensor *y, cl_event *event)
+{
+    return ew_layout(ctx, "rays_to_nchw", x, "x", y, "y", B, P, C, alpha, &beta, event);
+}
+
+graf_status graf_nchw_to_rays(graf_context *ctx, size_t B, size_t P, size_t C, double alpha,
+                              const graf_tensor *y, const graf_tensor *x, cl_event *event)
+{
+    return ew_layout(ctx, "nchw_to_rays", y, "y", x, "x", B, P, C, alpha, NULL, event);
+}
