@@ -112,6 +112,8 @@ graf_cl_sources = files(
   'host/src/scene/dataset.c',
   'host/src/training/train_config.c',
   'host/src/training/image_folder.c',
+  'host/src/training/trainer.c',
+  'host/src/training/trainer_state.c',
 )
 
 graf_cl_lib = both_libraries('graf_cl', graf_cl_sources, embedded_kernels_c,
@@ -150,6 +152,7 @@ graf_cl_exe = executable('graf-cl',
     'host/graf-cl/cmd_render.c',
     'host/graf-cl/cmd_dataset.c',
     'host/graf-cl/sample_images.c',
+    'host/graf-cl/cmd_train.c',
   ),
   dependencies: [graf_cl_dep, m_dep],
   install: true)

@@ -36,15 +36,19 @@ R1_NORMALISATIONS = ("graf", "image")
 
 def architecture(imsize=32, ndf=64, nc=3):
     """GRAF's Sequential for imsize 32/64/128 as a list of layers:
-    ("conv", index, cin, cout, stride, pad), ("in",) or ("lrelu",)."""
-    if imsize == 32:
+    ("conv", index, cin, cout, stride, pad), ("in",) or ("lrelu",).
+    imsize 16 is libgraf_cl's CPU-sized variant: the 32 one without its
+    first stage (nc -> 4ndf -> 8ndf -> 1)."""
+    if imsize == 16:
+        chans, norms = [nc, ndf * 4, ndf * 8], [True, True]
+    elif imsize == 32:
         chans, norms = [nc, ndf * 2, ndf * 4, ndf * 8], [True, True, True]
     elif imsize == 64:
         chans, norms = [nc, ndf, ndf * 2, ndf * 4, ndf * 8], [False, True, True, True]
     elif imsize == 128:
         chans, norms = [nc, ndf // 2, ndf, ndf * 2, ndf * 4, ndf * 8], [False, True, True, True, True]
     else:
-        raise ValueError(f"discriminator: 'imsize' must be 32, 64 or 128, got {imsize}")
+        raise ValueError(f"discriminator: 'imsize' must be 16, 32, 64 or 128, got {imsize}")
     layers = []
     for cin, cout, has_norm in zip(chans[:-1], chans[1:], norms):
         layers.append(("conv", len(layers), cin, cout, 2, 1))

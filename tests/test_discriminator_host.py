@@ -106,6 +106,7 @@ def _bce(logits, t):
 # set by the last conv's term mass (seen: logit -8.1e-3, error 8.4e-7 = 0.02 u·Σ|W||h|).
 # The batch of one is exercised by the R1 test (no logits compared there).
 TRAIN_CASES = [  # (imsize, ndf, B, dtype)
+    (16, 8, 3, np.float32), (16, 4, 2, np.float64),  # libgraf_cl's CPU-sized patches
     (32, 8, 3, np.float32), (32, 8, 3, np.float64), (32, 64, 2, np.float32),
     (64, 8, 2, np.float32), (128, 8, 2, np.float32), (128, 4, 1, np.float64)]
 

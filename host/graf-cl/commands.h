@@ -9,5 +9,6 @@ int cmd_kernels(int argc, char **argv);
 int cmd_inspect(int argc, char **argv);
 int cmd_render(int argc, char **argv);
 int cmd_dataset(int argc, char **argv);
+int cmd_train(int argc, char **argv);
 
 #endif

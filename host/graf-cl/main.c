@@ -20,6 +20,7 @@ static const command commands[] = {
     {"inspect", cmd_inspect, "list the tensors of .safetensors and .npy files"},
     {"render", cmd_render, "render images from a generator checkpoint"},
     {"dataset", cmd_dataset, "render a chair dataset (Aubry or GRAF layout) from chairs or OBJ meshes"},
+    {"train", cmd_train, "train GRAF on an image folder from a GRAF-style YAML config"},
 };
 
 static void usage(FILE *out)

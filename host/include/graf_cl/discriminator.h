@@ -21,6 +21,9 @@
  * spectral_norm(Conv2d(4×4, bias=False)) layers, stride 2, padding 1, each
  * followed by InstanceNorm2d (affine off, eps in_eps) and LeakyReLU(slope),
  * and a last 4×4 conv (stride 1, no padding) to one logit per patch:
+ *   imsize  16: nc → 4ndf (IN) → 8ndf (IN) → 1                    convs main.0, 3, 6
+ *               (not GRAF's: its 32 variant without the first stage, for
+ *               CPU-sized training patches)
  *   imsize  32: nc → 2ndf (IN) → 4ndf (IN) → 8ndf (IN) → 1        convs main.0, 3, 6, 9
  *   imsize  64: nc → ndf → 2ndf (IN) → 4ndf (IN) → 8ndf (IN) → 1   main.0, 2, 5, 8, 11
  *   imsize 128: nc → ndf/2 → ndf (IN) → … → 8ndf (IN) → 1          main.0, 2, 5, 8, 11, 14
@@ -73,7 +76,7 @@ typedef enum graf_r1_method {
 } graf_r1_method;
 
 typedef struct graf_discriminator_config {
-    unsigned imsize;   /* patch side K: 32 (GRAF), 64 or 128 */
+    unsigned imsize;   /* patch side K: 32 (GRAF), 64, 128, or 16 (CPU configs) */
     unsigned ndf;      /* base width (64); even for imsize 128 */
     unsigned nc;       /* input channels (3) */
     graf_dtype dtype;  /* the model's element type (float32) */
@@ -92,7 +95,7 @@ GRAF_API graf_status graf_discriminator_config_from_checkpoint(const graf_safete
                                                                const char *prefix,
                                                                graf_discriminator_config *cfg,
                                                                char *err, size_t err_len);
-/* Checks ranges: imsize ∈ {32, 64, 128}, 1 ≤ ndf ≤ 4096 (even for 128),
+/* Checks ranges: imsize ∈ {16, 32, 64, 128}, 1 ≤ ndf ≤ 4096 (even for 128),
  * 1 ≤ nc ≤ 64, eps > 0 and finite, 0 ≤ slope ≤ 1, dtype known. */
 GRAF_API graf_status graf_discriminator_config_validate(const graf_discriminator_config *cfg,
                                                         char *err, size_t err_len);

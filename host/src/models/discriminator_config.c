@@ -25,8 +25,8 @@ graf_status graf_discriminator_config_validate(const graf_discriminator_config *
 {
 #define BAD(...) return graf_io_fail(err, err_len, GRAF_ERROR_CONFIG, __VA_ARGS__)
     if (!c) return graf_io_fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "discriminator config is NULL");
-    if (c->imsize != 32 && c->imsize != 64 && c->imsize != 128)
-        BAD("discriminator: imsize %u must be 32, 64 or 128", c->imsize);
+    if (c->imsize != 16 && c->imsize != 32 && c->imsize != 64 && c->imsize != 128)
+        BAD("discriminator: imsize %u must be 16, 32, 64 or 128", c->imsize);
     if (c->ndf < 1 || c->ndf > 4096) BAD("discriminator: ndf %u not in 1..4096", c->ndf);
     if (c->imsize == 128 && c->ndf % 2) BAD("discriminator: ndf %u must be even for imsize 128 (its first conv has ndf/2)", c->ndf);
     if (c->nc < 1 || c->nc > 64) BAD("discriminator: nc %u not in 1..64", c->nc);
@@ -44,7 +44,11 @@ size_t dsc_define(const graf_discriminator_config *c, dsc_conv *conv)
 {
     size_t ndf = c->ndf, chans[DSC_MAX_CONVS + 1], stages;
     int norm[DSC_MAX_CONVS];
-    if (c->imsize == 32) {
+    if (c->imsize == 16) { /* libgraf_cl's CPU-sized patches: GRAF's 32 variant without its first stage */
+        size_t ch[] = {c->nc, 4 * ndf, 8 * ndf};
+        memcpy(chans, ch, sizeof ch);
+        stages = 2;
+    } else if (c->imsize == 32) {
         size_t ch[] = {c->nc, 2 * ndf, 4 * ndf, 8 * ndf};
         memcpy(chans, ch, sizeof ch);
         stages = 3;
@@ -57,7 +61,7 @@ size_t dsc_define(const graf_discriminator_config *c, dsc_conv *conv)
         memcpy(chans, ch, sizeof ch);
         stages = 5;
     }
-    for (size_t s = 0; s < stages; ++s) norm[s] = c->imsize == 32 || s > 0;
+    for (size_t s = 0; s < stages; ++s) norm[s] = c->imsize <= 32 || s > 0;
     unsigned idx = 0;
     size_t side = c->imsize;
     for (size_t s = 0; s <= stages; ++s) {
@@ -100,21 +104,21 @@ graf_status graf_discriminator_config_from_checkpoint(const graf_safetensors *st
         return graf_io_fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "discriminator_config_from_checkpoint: NULL argument");
     size_t convs = 0;
     for (unsigned i = 0; i < MAX_INDEX; ++i) convs += find(st, prefix, i, "weight_orig") != NULL;
-    const unsigned imsize = convs == 4 ? 32 : convs == 5 ? 64 : convs == 6 ? 128 : 0;
+    const unsigned imsize = convs == 3 ? 16 : convs == 4 ? 32 : convs == 5 ? 64 : convs == 6 ? 128 : 0;
     if (!imsize)
         return graf_io_fail(err, err_len, convs ? GRAF_ERROR_CONFIG : GRAF_ERROR_MISSING,
-                            "checkpoint has %zu '%s.main.<i>.weight_orig' tensors; a GRAF discriminator has 4 (imsize 32), "
-                            "5 (64) or 6 (128)", convs, prefix);
+                            "checkpoint has %zu '%s.main.<i>.weight_orig' tensors; a GRAF discriminator has 3 (imsize 16), "
+                            "4 (32), 5 (64) or 6 (128)", convs, prefix);
     const graf_file_tensor *w0 = find(st, prefix, 0, "weight_orig");
     if (!w0 || w0->ndim != 4 || w0->shape[2] != 4 || w0->shape[3] != 4)
         return graf_io_fail(err, err_len, GRAF_ERROR_SHAPE_MISMATCH, "'%s.main.0.weight_orig' must be [Cout, nc, 4, 4]", prefix);
     graf_discriminator_config c = *cfg;
     c.imsize = imsize;
     c.nc = (unsigned)w0->shape[1];
-    /* the first conv has 2ndf (32), ndf (64) or ndf/2 (128) outputs */
+    /* the first conv has 4ndf (16), 2ndf (32), ndf (64) or ndf/2 (128) outputs */
     size_t first = w0->shape[0];
-    size_t ndf = imsize == 32 ? first / 2 : imsize == 64 ? first : first * 2;
-    if ((imsize == 32 && first % 2) || ndf < 1 || ndf > 4096)
+    size_t ndf = imsize == 16 ? first / 4 : imsize == 32 ? first / 2 : imsize == 64 ? first : first * 2;
+    if ((imsize == 16 && first % 4) || (imsize == 32 && first % 2) || ndf < 1 || ndf > 4096)
         return graf_io_fail(err, err_len, GRAF_ERROR_SHAPE_MISMATCH, "'%s.main.0.weight_orig' has %zu outputs: no ndf fits imsize %u",
                             prefix, first, imsize);
     c.ndf = (unsigned)ndf;

@@ -1,0 +1,356 @@
+/* graf-cl train — GRAF's training loop over an image folder (graf_cl/trainer.h).
+ *
+ *   graf-cl train CONFIG.yaml [--out DIR] [--data DIR] [--iterations N] [--minutes M]
+ *                 [--resume] [--trace DIR] [--set key=value]…
+ *
+ * --iterations N stops when the iteration counter reaches N (so a resumed
+ * run stops at the same total); --minutes M after M minutes of training.
+ * DIR (default training.outdir/expname) receives model.safetensors (every
+ * training.save_every seconds, at the end, on Ctrl-C), model_%08d backups
+ * every backup_every iterations, log.jsonl (one JSON object per logged
+ * iteration) and the test grid every sample_every iterations. --resume
+ * continues from DIR/model.safetensors. Exit: 0 done, 1 training stopped
+ * on an error (the last checkpoint is intact), 2 bad arguments or input. */
+#include "commands.h"
+#include "graf_cl.h"
+#include "sample_images.h"
+
+#include <errno.h>
+#include <math.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+#define MAX_SETS 256
+
+typedef struct train_args {
+    const char *config, *out, *data, *trace;
+    const char *sets[MAX_SETS];
+    size_t n_sets;
+    long long iterations; /* -1: no limit */
+    double minutes;       /* < 0: no limit */
+    int resume;
+} train_args;
+
+static volatile sig_atomic_t g_stop;
+static void on_signal(int sig)
+{
+    (void)sig;
+    g_stop = 1;
+}
+
+static int fail(int code, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static int fail(int code, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    fprintf(stderr, "graf-cl train: ");
+    vfprintf(stderr, fmt, ap);
+    fputc('\n', stderr);
+    va_end(ap);
+    return code;
+}
+
+static int usage(void)
+{
+    fprintf(stderr, "usage: graf-cl train CONFIG.yaml [--out DIR] [--data DIR] [--iterations N] [--minutes M]\n"
+                    "                     [--resume] [--trace DIR] [--set key=value]...\n");
+    return 2;
+}
+
+static double now_seconds(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static int parse_args(int argc, char **argv, train_args *a)
+{
+    memset(a, 0, sizeof *a);
+    a->iterations = -1;
+    a->minutes = -1;
+    for (int i = 1; i < argc; ++i) {
+        const char *f = argv[i];
+        int has_value = i + 1 < argc;
+        if (!strcmp(f, "--resume")) {
+            a->resume = 1;
+        } else if (!strcmp(f, "--out") || !strcmp(f, "--data") || !strcmp(f, "--trace") || !strcmp(f, "--set") ||
+                   !strcmp(f, "--iterations") || !strcmp(f, "--minutes")) {
+            if (!has_value) return fail(2, "%s needs a value", f);
+            const char *v = argv[++i];
+            char *end;
+            if (!strcmp(f, "--out")) a->out = v;
+            else if (!strcmp(f, "--data")) a->data = v;
+            else if (!strcmp(f, "--trace")) a->trace = v;
+            else if (!strcmp(f, "--set")) {
+                if (a->n_sets == MAX_SETS) return fail(2, "more than %d --set options", MAX_SETS);
+                a->sets[a->n_sets++] = v;
+            } else if (!strcmp(f, "--iterations")) {
+                errno = 0;
+                a->iterations = strtoll(v, &end, 10);
+                if (errno || *end || end == v || a->iterations < 0)
+                    return fail(2, "--iterations: '%s' is not a count >= 0", v);
+            } else {
+                a->minutes = strtod(v, &end);
+                if (*end || end == v || !(a->minutes >= 0) || !isfinite(a->minutes))
+                    return fail(2, "--minutes: '%s' is not a finite number >= 0", v);
+            }
+        } else if (f[0] == '-') {
+            fail(2, "unknown option '%s'", f);
+            return usage();
+        } else if (!a->config) {
+            a->config = f;
+        } else {
+            return fail(2, "unexpected argument '%s' (one CONFIG.yaml)", f);
+        }
+    }
+    if (!a->config) return usage();
+    return 0;
+}
+
+/* mkdir -p */
+static int make_dirs(const char *path, char *err, size_t err_len)
+{
+    char buf[GRAF_TRAIN_PATH_MAX];
+    if (snprintf(buf, sizeof buf, "%s", path) >= (int)sizeof buf) {
+        snprintf(err, err_len, "%s: path too long", path);
+        return -1;
+    }
+    for (char *p = buf + 1;; ++p) {
+        if (*p == '/' || !*p) {
+            char c = *p;
+            *p = 0;
+            if (mkdir(buf, 0777) && errno != EEXIST) {
+                snprintf(err, err_len, "%.900s: cannot create folder (%s)", buf, strerror(errno));
+                return -1;
+            }
+            *p = c;
+            if (!c) break;
+        }
+    }
+    struct stat s;
+    if (stat(path, &s) || !S_ISDIR(s.st_mode)) {
+        snprintf(err, err_len, "%s: not a folder", path);
+        return -1;
+    }
+    return 0;
+}
+
+static int file_exists(const char *path)
+{
+    struct stat s;
+    return stat(path, &s) == 0 && S_ISREG(s.st_mode);
+}
+
+/* One line of log.jsonl; the keys are docs/training.md's "Log". */
+static void log_line(FILE *log, const graf_train_stats *s, double it_per_s, double elapsed)
+{
+    fprintf(log,
+            "{\"iteration\": %lld, \"loss_d_real\": %.9g, \"loss_d_fake\": %.9g, \"loss_r1\": %.9g, "
+            "\"loss_g\": %.9g, \"lr_g\": %.9g, \"lr_d\": %.9g, \"min_scale\": %.9g, \"noise_std\": %.9g, "
+            "\"noise_std_d\": %.9g, \"it_per_s\": %.6g, \"seconds\": %.3f, \"step_seconds\": %.6g}\n",
+            (long long)s->iteration, s->loss_d_real, s->loss_d_fake, s->loss_r1, s->loss_g, s->lr_g, s->lr_d,
+            s->min_scale, s->noise_std_g, s->noise_std_d, it_per_s, elapsed, s->seconds);
+    fflush(log);
+}
+
+static void progress(const graf_train_stats *s, double it_per_s, long long target, double remaining_s, int tty)
+{
+    char eta[32] = "";
+    if (remaining_s >= 0 && isfinite(remaining_s))
+        snprintf(eta, sizeof eta, " ETA %dm%02ds", (int)(remaining_s / 60), (int)fmod(remaining_s, 60));
+    char tgt[32] = "";
+    if (target >= 0) snprintf(tgt, sizeof tgt, "/%lld", target);
+    fprintf(stderr, "%sit %lld%s  %.2f it/s  D %.4f+%.4f  R1 %.4f  G %.4f  scale %.3f  noise %.4f%s%s",
+            tty ? "\r" : "", (long long)s->iteration + 1, tgt, it_per_s, s->loss_d_real, s->loss_d_fake, s->loss_r1,
+            s->loss_g, s->min_scale, s->noise_std_g, eta, tty ? "\033[K" : "\n");
+    fflush(stderr);
+}
+
+/* state_%06d / draws_%06d for iteration i of the trace (docs/trace.md). */
+static int trace_state(graf_trainer *t, const char *dir, long long i, char *err, size_t err_len)
+{
+    char path[GRAF_TRAIN_PATH_MAX + 32];
+    snprintf(path, sizeof path, "%s/state_%06lld.safetensors", dir, i);
+    return graf_trainer_save(t, path, err, err_len) ? -1 : 0;
+}
+
+static int trace_draws(graf_safetensors_writer *w, const char *dir, long long i, char *err, size_t err_len)
+{
+    char path[GRAF_TRAIN_PATH_MAX + 32];
+    snprintf(path, sizeof path, "%s/draws_%06lld.safetensors", dir, i);
+    return graf_safetensors_writer_save(w, path, err, err_len) ? -1 : 0;
+}
+
+/* GRAF's test grid of the EMA generator: DIR/samples/grid_%08d_{rgb,depth}.png,
+ * the same codes and poses at every iteration (sample_images.h). */
+static int write_test_grid(graf_context *ctx, graf_trainer *t, const graf_train_config *cfg, const char *out,
+                           long long it, char *err, size_t err_len)
+{
+    char dir[GRAF_TRAIN_PATH_MAX + 16], rgb[GRAF_TRAIN_PATH_MAX + 64], depth[GRAF_TRAIN_PATH_MAX + 64];
+    snprintf(dir, sizeof dir, "%s/samples", out);
+    if (make_dirs(dir, err, err_len)) return -1;
+    snprintf(rgb, sizeof rgb, "%s/grid_%08lld_rgb.png", dir, it);
+    snprintf(depth, sizeof depth, "%s/grid_%08lld_depth.png", dir, it);
+    sample_camera cam = sample_camera_from_train_config(cfg);
+    return sample_write_grid(ctx, graf_trainer_generator(t, 1), &cam, cfg->imsize, cfg->seed, SAMPLE_GRID_SHAPES,
+                             cfg->test_appearance_codes ? cfg->test_appearance_codes : SAMPLE_GRID_APPEARANCES,
+                             rgb, depth, err, err_len);
+}
+
+typedef struct run_state {
+    graf_context *ctx;
+    graf_image_folder *data;
+    graf_trainer *t;
+    FILE *log;
+} run_state;
+
+static void run_release(run_state *r)
+{
+    if (r->log) fclose(r->log);
+    graf_trainer_release(r->t);
+    graf_image_folder_release(r->data);
+    graf_context_release(r->ctx);
+}
+
+int cmd_train(int argc, char **argv)
+{
+    train_args a;
+    int rc = parse_args(argc, argv, &a);
+    if (rc) return rc;
+    char err[1024] = "";
+    graf_train_config cfg;
+    if (graf_train_config_load(a.config, a.sets, a.n_sets, &cfg, err, sizeof err)) return fail(2, "%s", err);
+    if (a.data) snprintf(cfg.datadir, sizeof cfg.datadir, "%s", a.data);
+
+    char out[GRAF_TRAIN_PATH_MAX];
+    int n_out = a.out ? snprintf(out, sizeof out, "%s", a.out)
+                      : snprintf(out, sizeof out, "%s/%s", cfg.outdir, cfg.expname[0] ? cfg.expname : "graf");
+    if (n_out < 0 || (size_t)n_out >= sizeof out - 64) return fail(2, "the output folder's path is too long");
+    if (make_dirs(out, err, sizeof err)) return fail(2, "%s", err);
+    if (a.trace && make_dirs(a.trace, err, sizeof err)) return fail(2, "%s", err);
+    char model[GRAF_TRAIN_PATH_MAX + 32], logpath[GRAF_TRAIN_PATH_MAX + 32];
+    snprintf(model, sizeof model, "%s/model.safetensors", out);
+    snprintf(logpath, sizeof logpath, "%s/log.jsonl", out);
+    if (a.resume && !file_exists(model)) return fail(2, "--resume: %s does not exist", model);
+
+    run_state r = {0};
+    if (graf_context_create_default(NULL, &r.ctx)) return fail(2, "no OpenCL device (%s)", "graf-cl devices lists them");
+    graf_image_folder_options dopt = graf_image_folder_options_default();
+    dopt.path = cfg.datadir;
+    dopt.imsize = cfg.imsize;
+    dopt.center_crop = cfg.center_crop;
+    if (graf_image_folder_open(r.ctx, &dopt, &r.data, err, sizeof err)) {
+        run_release(&r);
+        return fail(2, "%s", err);
+    }
+    if (graf_trainer_create(r.ctx, &cfg, r.data, &r.t, err, sizeof err)) {
+        run_release(&r);
+        return fail(2, "%s", err);
+    }
+    if (a.resume) {
+        graf_safetensors *st;
+        int bad = graf_safetensors_load(model, &st, err, sizeof err) != GRAF_SUCCESS;
+        if (!bad) {
+            bad = graf_trainer_load(r.t, st, err, sizeof err) != GRAF_SUCCESS;
+            graf_safetensors_free(st);
+        }
+        if (bad) {
+            run_release(&r);
+            return fail(2, "--resume %s: %s", model, err);
+        }
+    } else if (graf_trainer_init(r.t, err, sizeof err)) {
+        run_release(&r);
+        return fail(1, "%s", err);
+    }
+    r.log = fopen(logpath, a.resume ? "a" : "w");
+    if (!r.log) {
+        run_release(&r);
+        return fail(2, "%s: cannot open for writing (%s)", logpath, strerror(errno));
+    }
+    if (a.trace && trace_state(r.t, a.trace, graf_trainer_iteration(r.t), err, sizeof err)) {
+        run_release(&r);
+        return fail(1, "%s", err);
+    }
+
+    signal(SIGINT, on_signal);
+    signal(SIGTERM, on_signal);
+    const int tty = isatty(STDERR_FILENO);
+    const double start = now_seconds();
+    double last_save = start, ema_rate = 0;
+    const long long first = graf_trainer_iteration(r.t);
+    rc = 0;
+    while (!g_stop) {
+        long long it = graf_trainer_iteration(r.t);
+        if (a.iterations >= 0 && it >= a.iterations) break;
+        if (a.minutes >= 0 && now_seconds() - start >= a.minutes * 60.0) break;
+        graf_safetensors_writer *draws = NULL;
+        if (a.trace && graf_safetensors_writer_new(&draws)) {
+            rc = fail(1, "out of memory");
+            break;
+        }
+        graf_train_stats s;
+        graf_status st = graf_trainer_step(r.t, draws, &s, err, sizeof err);
+        if (!st && draws && (trace_draws(draws, a.trace, it + 1, err, sizeof err) ||
+                             trace_state(r.t, a.trace, it + 1, err, sizeof err)))
+            st = GRAF_ERROR_IO;
+        graf_safetensors_writer_free(draws);
+        if (st) {
+            if (tty) fputc('\n', stderr);
+            rc = fail(1, "%s (the last checkpoint, %s, is untouched)", err, model);
+            break;
+        }
+        double rate = 1.0 / (s.seconds > 0 ? s.seconds : 1e-9);
+        ema_rate = ema_rate ? 0.9 * ema_rate + 0.1 * rate : rate;
+        double elapsed = now_seconds() - start;
+        long long done = it + 1;
+        if (cfg.print_every <= 1 || done % cfg.print_every == 0 || it == first) {
+            log_line(r.log, &s, ema_rate, elapsed);
+            double remaining = -1;
+            if (a.iterations >= 0) remaining = (double)(a.iterations - done) / ema_rate;
+            if (a.minutes >= 0) {
+                double left = a.minutes * 60.0 - elapsed;
+                remaining = remaining < 0 || left < remaining ? left : remaining;
+            }
+            progress(&s, ema_rate, a.iterations, remaining, tty);
+        }
+        if (cfg.backup_every > 0 && done % cfg.backup_every == 0) {
+            char backup[GRAF_TRAIN_PATH_MAX + 64];
+            snprintf(backup, sizeof backup, "%s/model_%08lld.safetensors", out, done);
+            if (graf_trainer_save(r.t, backup, err, sizeof err)) {
+                rc = fail(1, "%s", err);
+                break;
+            }
+        }
+        if (cfg.sample_every > 0 && (done % cfg.sample_every == 0 || (done < cfg.sample_every && done % 100 == 0))) {
+            if (write_test_grid(r.ctx, r.t, &cfg, out, done, err, sizeof err)) {
+                rc = fail(1, "%s", err);
+                break;
+            }
+        }
+        if (now_seconds() - last_save >= cfg.save_every) {
+            if (graf_trainer_save(r.t, model, err, sizeof err)) {
+                rc = fail(1, "%s", err);
+                break;
+            }
+            last_save = now_seconds();
+        }
+    }
+    if (tty) fputc('\n', stderr);
+    if (rc == 0) {
+        if (graf_trainer_save(r.t, model, err, sizeof err)) rc = fail(1, "%s", err);
+        else if (write_test_grid(r.ctx, r.t, &cfg, out, graf_trainer_iteration(r.t), err, sizeof err))
+            rc = fail(1, "%s", err);
+        else
+            fprintf(stderr, "graf-cl train: %lld iterations; %s%s\n", (long long)graf_trainer_iteration(r.t), model,
+                    g_stop ? " (interrupted)" : "");
+    }
+    run_release(&r);
+    return rc;
+}
