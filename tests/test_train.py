@@ -8,6 +8,7 @@ tests/test_train_equivalence.py's job; these tests are about the loop
 around it. Shapes come from configs/chairs_tiny.yaml (seconds per run).
 """
 import json
+import re
 import os
 import signal
 import subprocess
@@ -155,8 +156,10 @@ def test_trace_files(chairs, tmp_path):
     # grid = (s·lin_i + dx, s·lin_j + dy)
     lin = np.linspace(-1, 1, P)
     s, dx, dy = d1["g.patch"][0]
-    np.testing.assert_allclose(d1["g.grid"][0, :, :, 0], s * lin[None, :] + dx, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(d1["g.grid"][0, :, :, 1], s * lin[:, None] + dy, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(d1["g.grid"][0, :, :, 0], np.broadcast_to(s * lin[None, :] + dx, (P, P)),
+                               rtol=0, atol=1e-6)
+    np.testing.assert_allclose(d1["g.grid"][0, :, :, 1], np.broadcast_to(s * lin[:, None] + dy, (P, P)),
+                               rtol=0, atol=1e-6)
     # poses are rotations [R | eye] with |eye| in the radius range
     R = d1["d.poses"][:, :, :3].astype(np.float64)
     np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.broadcast_to(np.eye(3), R.shape), atol=1e-5)
@@ -165,9 +168,12 @@ def test_trace_files(chairs, tmp_path):
 def test_nan_stops_with_the_quantity_and_keeps_the_checkpoint(chairs, tmp_path):
     _train(chairs, tmp_path, "--iterations", "2")
     before = (tmp_path / "model.safetensors").read_bytes()
-    r = _train(chairs, tmp_path, "--iterations", "4", "--resume", "--set", "training.reg_param=1e38", check=False)
+    # A learning rate of 1e30 (the config's, replacing the checkpoint's schedule) blows the
+    # parameters up at iteration 2's update; iteration 2 or 3 then meets the non-finite value.
+    r = _train(chairs, tmp_path, "--iterations", "6", "--resume", "--set", "training.lr_g=1e30",
+               "--set", "training.lr_d=1e30", check=False)
     assert r.returncode == 1, r.stderr
-    assert "iteration 2" in r.stderr and ("not finite" in r.stderr or "inf" in r.stderr.lower()), r.stderr
+    assert re.search(r"iteration [23]: .*(is nan|is inf|is -inf|not finite)", r.stderr), r.stderr
     assert "untouched" in r.stderr
     assert (tmp_path / "model.safetensors").read_bytes() == before
 

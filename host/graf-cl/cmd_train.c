@@ -303,7 +303,8 @@ int cmd_train(int argc, char **argv)
         graf_safetensors_writer_free(draws);
         if (st) {
             if (tty) fputc('\n', stderr);
-            rc = fail(1, "%s (the last checkpoint, %s, is untouched)", err, model);
+            if (file_exists(model)) rc = fail(1, "%s (the last checkpoint, %s, is untouched)", err, model);
+            else rc = fail(1, "%s (no checkpoint was written)", err);
             break;
         }
         double rate = 1.0 / (s.seconds > 0 ? s.seconds : 1e-9);

@@ -252,25 +252,38 @@ static int parse_i64(const char *s, long long *out)
     return 1;
 }
 
+/* The checkpoint's schedule state when it is the config's schedule (base
+ * lr, gamma, milestones): then the resume is bit-identical. When the config
+ * changed them (--set training.lr_g=… on resume), the config's schedule is
+ * replayed to the iteration instead, and the log says so. */
 static graf_status load_schedule(graf_trainer *t, const graf_safetensors *st, const char *key,
                                  graf_multistep_lr *s, char *err, size_t err_len)
 {
     const char *text = graf_safetensors_metadata(st, key);
-    if (!text) { /* a converted GRAF checkpoint: replay the schedule to the iteration */
-        for (int64_t i = 0; i < t->iteration; ++i) TRY(graf_multistep_lr_step(t->ctx, s));
-        return GRAF_SUCCESS;
-    }
-    cJSON *o = cJSON_Parse(text);
+    cJSON *o = text ? cJSON_Parse(text) : NULL;
+    if (text && !o) return train_fail(err, err_len, GRAF_ERROR_PARSE, "train: checkpoint metadata '%s' is not JSON", key);
     cJSON *lr = cJSON_GetObjectItem(o, "lr"), *le = cJSON_GetObjectItem(o, "last_epoch");
+    cJSON *base = cJSON_GetObjectItem(o, "base_lr"), *gamma = cJSON_GetObjectItem(o, "gamma");
+    cJSON *ms = cJSON_GetObjectItem(o, "milestones");
     graf_status rc = GRAF_SUCCESS;
-    if (!o || !cJSON_IsString(lr) || !cJSON_IsNumber(le))
-        rc = train_fail(err, err_len, GRAF_ERROR_PARSE, "train: checkpoint metadata '%s' is malformed", key);
-    else {
+    if (o && (!cJSON_IsString(lr) || !cJSON_IsNumber(le) || !cJSON_IsString(base) || !cJSON_IsString(gamma) ||
+              !cJSON_IsArray(ms))) {
+        cJSON_Delete(o);
+        return train_fail(err, err_len, GRAF_ERROR_PARSE, "train: checkpoint metadata '%s' is malformed", key);
+    }
+    int same = o && strtod(base->valuestring, NULL) == s->base_lr && strtod(gamma->valuestring, NULL) == s->gamma &&
+               (uint32_t)cJSON_GetArraySize(ms) == s->n_milestones;
+    for (uint32_t i = 0; same && i < s->n_milestones; ++i)
+        same = (int64_t)cJSON_GetArrayItem(ms, (int)i)->valuedouble == s->milestones[i];
+    if (same) {
         s->lr = strtod(lr->valuestring, NULL);
         s->last_epoch = (int64_t)le->valuedouble;
         if (graf_multistep_lr_validate(t->ctx, s))
             rc = train_fail(err, err_len, GRAF_ERROR_PARSE, "train: checkpoint metadata '%s': %s", key,
                             graf_context_last_error(t->ctx));
+    } else {
+        if (o) graf_log(1, "train: the config's %s schedule differs from the checkpoint's: using the config's", key);
+        for (int64_t i = 0; i < t->iteration && !rc; ++i) rc = graf_multistep_lr_step(t->ctx, s);
     }
     cJSON_Delete(o);
     return rc;
