@@ -1,7 +1,7 @@
 /* graf-cl train — GRAF's training loop over an image folder (graf_cl/trainer.h).
  *
  *   graf-cl train CONFIG.yaml [--out DIR] [--data DIR] [--iterations N] [--minutes M]
- *                 [--resume] [--trace DIR] [--set key=value]…
+ *                 [--resume] [--trace DIR] [--set key=value]… [--profile]
  *
  * --iterations N stops when the iteration counter reaches N (so a resumed
  * run stops at the same total); --minutes M after M minutes of training.
@@ -9,7 +9,8 @@
  * training.save_every seconds, at the end, on Ctrl-C), model_%08d backups
  * every backup_every iterations, log.jsonl (one JSON object per logged
  * iteration) and the test grid every sample_every iterations. --resume
- * continues from DIR/model.safetensors. Exit: 0 done, 1 training stopped
+ * continues from DIR/model.safetensors. --profile drains the queue between
+ * the phases of each step and logs their times ("phases" in log.jsonl). Exit: 0 done, 1 training stopped
  * on an error (the last checkpoint is intact), 2 bad arguments or input. */
 #include "commands.h"
 #include "graf_cl.h"
@@ -34,7 +35,7 @@ typedef struct train_args {
     size_t n_sets;
     long long iterations; /* -1: no limit */
     double minutes;       /* < 0: no limit */
-    int resume;
+    int resume, profile;
 } train_args;
 
 static volatile sig_atomic_t g_stop;
@@ -59,7 +60,7 @@ static int fail(int code, const char *fmt, ...)
 static int usage(void)
 {
     fprintf(stderr, "usage: graf-cl train CONFIG.yaml [--out DIR] [--data DIR] [--iterations N] [--minutes M]\n"
-                    "                     [--resume] [--trace DIR] [--set key=value]...\n");
+                    "                     [--resume] [--trace DIR] [--set key=value]... [--profile]\n");
     return 2;
 }
 
@@ -80,6 +81,8 @@ static int parse_args(int argc, char **argv, train_args *a)
         int has_value = i + 1 < argc;
         if (!strcmp(f, "--resume")) {
             a->resume = 1;
+        } else if (!strcmp(f, "--profile")) {
+            a->profile = 1;
         } else if (!strcmp(f, "--out") || !strcmp(f, "--data") || !strcmp(f, "--trace") || !strcmp(f, "--set") ||
                    !strcmp(f, "--iterations") || !strcmp(f, "--minutes")) {
             if (!has_value) return fail(2, "%s needs a value", f);
@@ -149,14 +152,21 @@ static int file_exists(const char *path)
 }
 
 /* One line of log.jsonl; the keys are docs/training.md's "Log". */
-static void log_line(FILE *log, const graf_train_stats *s, double it_per_s, double elapsed)
+static void log_line(FILE *log, const graf_train_stats *s, double it_per_s, double elapsed, int profile)
 {
     fprintf(log,
             "{\"iteration\": %lld, \"loss_d_real\": %.9g, \"loss_d_fake\": %.9g, \"loss_r1\": %.9g, "
             "\"loss_g\": %.9g, \"lr_g\": %.9g, \"lr_d\": %.9g, \"min_scale\": %.9g, \"noise_std\": %.9g, "
-            "\"noise_std_d\": %.9g, \"it_per_s\": %.6g, \"seconds\": %.3f, \"step_seconds\": %.6g}\n",
+            "\"noise_std_d\": %.9g, \"it_per_s\": %.6g, \"seconds\": %.3f, \"step_seconds\": %.6g",
             (long long)s->iteration, s->loss_d_real, s->loss_d_fake, s->loss_r1, s->loss_g, s->lr_g, s->lr_d,
             s->min_scale, s->noise_std_g, s->noise_std_d, it_per_s, elapsed, s->seconds);
+    if (profile) {
+        fprintf(log, ", \"phases\": {");
+        for (int p = 0; p < GRAF_TRAIN_PHASES; ++p)
+            fprintf(log, "%s\"%s\": %.6g", p ? ", " : "", graf_train_phase_name(p), s->phase_seconds[p]);
+        fputc('}', log);
+    }
+    fputs("}\n", log);
     fflush(log);
 }
 
@@ -279,6 +289,7 @@ int cmd_train(int argc, char **argv)
         return fail(1, "%s", err);
     }
 
+    graf_trainer_set_profiling(r.t, a.profile);
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);
     const int tty = isatty(STDERR_FILENO);
@@ -312,7 +323,7 @@ int cmd_train(int argc, char **argv)
         double elapsed = now_seconds() - start;
         long long done = it + 1;
         if (cfg.print_every <= 1 || done % cfg.print_every == 0 || it == first) {
-            log_line(r.log, &s, ema_rate, elapsed);
+            log_line(r.log, &s, ema_rate, elapsed, a.profile);
             double remaining = -1;
             if (a.iterations >= 0) remaining = (double)(a.iterations - done) / ema_rate;
             if (a.minutes >= 0) {

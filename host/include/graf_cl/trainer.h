@@ -168,6 +168,20 @@ GRAF_API graf_status graf_trainer_save(graf_trainer *t, const char *path, char *
 /* Completed iterations. */
 GRAF_API int64_t graf_trainer_iteration(const graf_trainer *t);
 
+enum {
+    GRAF_TRAIN_PHASE_REAL = 0,     /* real patches: gather, cut, flip */
+    GRAF_TRAIN_PHASE_D_REAL,       /* D(real), its loss and backward */
+    GRAF_TRAIN_PHASE_R1,           /* R1 and its parameter gradient */
+    GRAF_TRAIN_PHASE_D_RENDER,     /* the D step's fakes (no gradients) */
+    GRAF_TRAIN_PHASE_D_FAKE,       /* D(fake), its loss and backward */
+    GRAF_TRAIN_PHASE_D_UPDATE,     /* gradient check and RMSprop on D */
+    GRAF_TRAIN_PHASE_G_RENDER,     /* the G step's forward render */
+    GRAF_TRAIN_PHASE_G_D,          /* D(G(z)), the G loss, its backward to the rays */
+    GRAF_TRAIN_PHASE_G_BACKWARD,   /* the generator's backward (replays the render) */
+    GRAF_TRAIN_PHASE_G_UPDATE,     /* gradient check, RMSprop on G, EMA, schedules */
+    GRAF_TRAIN_PHASES
+};
+
 typedef struct graf_train_stats {
     int64_t iteration;          /* the iteration just done (0-based) */
     double loss_d_real, loss_d_fake, loss_r1, loss_g;
@@ -175,7 +189,15 @@ typedef struct graf_train_stats {
     double min_scale;           /* the patch sampler's lower scale this iteration */
     double noise_std_d, noise_std_g;
     double seconds;             /* wall time of the step */
+    /* With graf_trainer_set_profiling on: wall time of each phase (the queue
+     * is drained between phases, which costs a little). Zeros otherwise. */
+    double phase_seconds[GRAF_TRAIN_PHASES];
 } graf_train_stats;
+
+/* Phases of a step, for profiles (bench/bench_train.py, docs/performance-train.md). */
+GRAF_API const char *graf_train_phase_name(int phase);
+/* on = 1: drain the queue after each phase and time it into stats.phase_seconds. */
+GRAF_API void graf_trainer_set_profiling(graf_trainer *t, int on);
 
 /* One GRAF iteration (above). draws: NULL, or a writer that receives every
  * random draw and loss of the iteration under docs/trace.md's names.

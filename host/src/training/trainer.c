@@ -574,6 +574,29 @@ static graf_status ema_update(graf_trainer *t, char *err, size_t err_len)
 
 /* ------------------------------------------------------------- a step */
 
+static const char *const phase_names[GRAF_TRAIN_PHASES] = {
+    "real", "d_real", "r1", "d_render", "d_fake", "d_update", "g_render", "g_d", "g_backward", "g_update"};
+
+const char *graf_train_phase_name(int phase)
+{
+    return phase >= 0 && phase < GRAF_TRAIN_PHASES ? phase_names[phase] : "unknown";
+}
+
+void graf_trainer_set_profiling(graf_trainer *t, int on)
+{
+    if (t) t->profiling = on != 0;
+}
+
+/* Ends a phase: with profiling on, drains the queue and books its time. */
+static void phase_end(graf_trainer *t, graf_train_stats *s, int phase, double *mark)
+{
+    if (!t->profiling) return;
+    graf_context_finish(t->ctx);
+    double now = now_seconds();
+    s->phase_seconds[phase] += now - *mark;
+    *mark = now;
+}
+
 graf_status graf_trainer_step(graf_trainer *t, graf_safetensors_writer *draws, graf_train_stats *stats, char *err,
                               size_t err_len)
 {
@@ -593,8 +616,10 @@ graf_status graf_trainer_step(graf_trainer *t, graf_safetensors_writer *draws, g
     s.noise_std_d = noise_std_at(cfg, it - 1);
     s.noise_std_g = noise_std_at(cfg, it);
 
+    double mark = t0;
     /* 1. real patches */
     TRY(real_batch(t, s.min_scale, tc, err, err_len));
+    phase_end(t, &s, GRAF_TRAIN_PHASE_REAL, &mark);
 
     /* 2. the D step */
     graf_tensor logits = t1(t->logits, B), d_logits = t1(t->d_logits, B), flip_storage;
@@ -606,25 +631,31 @@ graf_status graf_trainer_step(graf_trainer *t, graf_safetensors_writer *draws, g
     TRY_OP(t, err, err_len, "D real loss", graf_gan_loss(t->ctx, &logits, 1.0, &s.loss_d_real, &d_logits));
     TRY(check_loss(t, "the D loss on real patches", s.loss_d_real, err, err_len));
     TRY_OP(t, err, err_len, "D real backward", graf_discriminator_backward(t->d, &d_logits, NULL));
+    phase_end(t, &s, GRAF_TRAIN_PHASE_D_REAL, &mark);
     if (cfg->reg_param > 0) {
         TRY_OP(t, err, err_len, "R1",
                graf_discriminator_r1(t->d, cfg->reg_param, cfg->r1_normalisation, cfg->r1_method, 0.0, &s.loss_r1));
         TRY(check_loss(t, "R1", s.loss_r1, err, err_len));
     }
+    phase_end(t, &s, GRAF_TRAIN_PHASE_R1, &mark);
     graf_generator_batch bt;
     TRY(fake_batch(t, 0, s.min_scale, s.noise_std_d, &bt, tc, err, err_len));
+    phase_end(t, &s, GRAF_TRAIN_PHASE_D_RENDER, &mark);
     TRY(d_flip(t, TRAIN_STREAM_D_BASE + TRAIN_DRAW_FLIP, t->phase[0].flip_u, &flip, &flip_storage, tc, "d.flip", err,
                err_len));
     TRY_OP(t, err, err_len, "D(fake)", graf_discriminator_forward(t->d, &x_fake, flip, 0.5, 1, &logits));
     TRY_OP(t, err, err_len, "D fake loss", graf_gan_loss(t->ctx, &logits, 0.0, &s.loss_d_fake, &d_logits));
     TRY(check_loss(t, "the D loss on fakes", s.loss_d_fake, err, err_len));
     TRY_OP(t, err, err_len, "D fake backward", graf_discriminator_backward(t->d, &d_logits, NULL));
+    phase_end(t, &s, GRAF_TRAIN_PHASE_D_FAKE, &mark);
     TRY(check_gradients(t, 0, err, err_len));
     TRY(rmsprop(t, 0, s.lr_d, err, err_len));
+    phase_end(t, &s, GRAF_TRAIN_PHASE_D_UPDATE, &mark);
 
     /* 3. the G step */
     TRY_OP(t, err, err_len, "G zero_grad", graf_generator_zero_grad(t->g));
     TRY(fake_batch(t, 1, s.min_scale, s.noise_std_g, &bt, tc, err, err_len));
+    phase_end(t, &s, GRAF_TRAIN_PHASE_G_RENDER, &mark);
     TRY(d_flip(t, TRAIN_STREAM_G_BASE + TRAIN_DRAW_FLIP, t->phase[1].flip_u, &flip, &flip_storage, tc, "g.flip", err,
                err_len));
     graf_tensor d_x = t4(t->d_x, B, 3, P, P), d_rgb = t3(t->d_rgb, B, t->PP, 3);
@@ -633,6 +664,7 @@ graf_status graf_trainer_step(graf_trainer *t, graf_safetensors_writer *draws, g
     TRY(check_loss(t, "the G loss", s.loss_g, err, err_len));
     TRY_OP(t, err, err_len, "G loss backward through D", graf_discriminator_backward(t->d, &d_logits, &d_x));
     TRY_OP(t, err, err_len, "G loss backward to rays", graf_nchw_to_rays(t->ctx, B, t->PP, 3, 2.0, &d_x, &d_rgb, NULL));
+    phase_end(t, &s, GRAF_TRAIN_PHASE_G_D, &mark);
     {
         train_phase_buffers *pb = &t->phase[1];
         graf_tensor z = t2(pb->z, B, cfg->generator.z_dim), c2w = t3(pb->c2w, B, 3, 4), patch = t2(pb->patch, B, 3);
@@ -642,6 +674,7 @@ graf_status graf_trainer_step(graf_trainer *t, graf_safetensors_writer *draws, g
         run.patch = &patch;
         TRY_OP(t, err, err_len, "G backward", graf_generator_backward(t->g, &run, &d_rgb));
     }
+    phase_end(t, &s, GRAF_TRAIN_PHASE_G_BACKWARD, &mark);
     TRY(check_gradients(t, 1, err, err_len));
     TRY(rmsprop(t, 1, s.lr_g, err, err_len));
     TRY_OP(t, err, err_len, "G sync", graf_generator_sync(t->g));
@@ -652,6 +685,7 @@ graf_status graf_trainer_step(graf_trainer *t, graf_safetensors_writer *draws, g
     TRY_OP(t, err, err_len, "lr schedule", graf_multistep_lr_step(t->ctx, &t->opt_d.schedule));
     t->iteration += 1;
     TRY_OP(t, err, err_len, "finish", graf_context_finish(t->ctx));
+    phase_end(t, &s, GRAF_TRAIN_PHASE_G_UPDATE, &mark);
 
     if (tc) {
         graf_status s2 = trace_scalar(tc, "loss.d_real", s.loss_d_real);

@@ -54,6 +54,7 @@ struct graf_trainer {
     train_phase_buffers phase[2];
     cl_mem rgb, x_fake, logits, d_logits, d_x, d_rgb, reduce_scratch, reduce_out;
     size_t reduce_scratch_elems;
+    int profiling;
 };
 
 /* err helper: formats into err (may be NULL) and returns status. */
