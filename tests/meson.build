@@ -30,6 +30,7 @@ endforeach
 executable('generator_probe', files('c/generator_probe.c'), dependencies: [graf_cl_dep, m_dep])
 executable('discriminator_probe', files('c/discriminator_probe.c'), dependencies: [graf_cl_dep, m_dep])
 executable('image_folder_probe', files('c/image_folder_probe.c'), dependencies: [graf_cl_dep])
+executable('chairs_probe', files('c/chairs_probe.c'), dependencies: [graf_cl_dep, m_dep])
 
 if get_option('python_tests')
   pytest_env = environment()

@@ -76,6 +76,7 @@
 /* Models, assembled from the ops above. */
 #include "graf_cl/generator.h"
 #include "graf_cl/discriminator.h"
+#include "graf_cl/chairs.h"
 
 /* Training: image-folder datasets and GRAF's D/G loop. */
 #include "graf_cl/image_folder.h"
