@@ -33,17 +33,14 @@ import torch
 from safetensors.numpy import load_file, save_file
 
 import chairs_torch as ct
+from oracle import build_path
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 F64 = torch.float64
 LR, BETAS, EPS = 5e-4, (0.9, 0.999), 1e-6
 
 
 def _probe():
-    exe = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build")), "tests", "chairs_probe")
-    if not os.path.exists(exe):
-        pytest.skip(f"chairs_probe not built at {exe}")
-    return exe
+    return build_path("tests", "chairs_probe")
 
 
 def run_probe(*args):
@@ -60,7 +57,6 @@ def test_init_names_shapes_and_kaiming_statistics(tmp_path, size):
     run_probe("f32", "init", classes, size, seed, out)
     got = load_file(str(out))
     want = ct.ChairsGenerator(classes, size).state()
-    assert list(got) == sorted(want) or set(got) == set(want)
     assert set(got) == set(want), sorted(set(got) ^ set(want))
     for name, w in want.items():
         g = got[name]
