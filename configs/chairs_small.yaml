@@ -7,7 +7,7 @@ expname: chairs_small
 data:
   datadir: data/chairs_graf/images   # graf-cl dataset chairs --layout graf writes images/ here
   type: chairs                 # informative: no crop, no flip (GRAF's carla/cub pipeline)
-  imsize: 32                   # images resized to 32²: the patch below then covers a whole image
+  imsize: 32                   # images resized to 32²: a 16² patch at scale 1 is the whole image at half resolution
   white_bkgd: True             # the chair renderer's background is white
   # The renderer's GRAF-layout camera (configs/scenes/chairs.yaml, graf: section):
   fov: 30                      # degrees, full angle → focal 59.7 px at 32²
@@ -33,16 +33,17 @@ z_dist:
   dim: 128                     # 64 shape + 64 appearance (GRAF: 128 + 128); the chairs are all one grey
   dim_appearance: 64
 ray_sampler:
-  N_samples: 1024              # 32² patches: GRAF's discriminator takes 32, 64 or 128
-  min_scale: 1.                # imsize = patch, so every patch is the whole image at scale 1 …
+  N_samples: 256               # 16² patches (GRAF: 32²): a quarter of GRAF's rays per image
+  min_scale: 0.5               # scale 0.5 samples the 32² image at its own resolution
   max_scale: 1.
-  scale_anneal: 0              # … and no annealing (GRAF: none when scale_anneal ≤ 0)
+  scale_anneal: 0.25           # GRAF's staircase, faster: scales in [0.9, 1] (near-whole images) for the first
+                               # 1000 iterations, then [0.5, 1] (max(0.5, e^(-3·0.25)) = 0.5)
 discriminator:
-  ndf: 32                      # half GRAF's width (0.66 M weights instead of 2.6 M) for the small generator
-  hflip: False
+  ndf: 32                      # libgraf_cl's 16² D (GRAF's 32² one without its first stage): 3 → 128 → 256 → 1,
+  hflip: False                 # 0.53 M weights, in proportion to the small generator
 training:
   outdir: ./results
-  batch_size: 4                # 4 real + 4 fake 32² patches per step (GRAF: 8)
+  batch_size: 8                # GRAF's: 8 real + 8 fake 16² patches per step
   lr_g: 0.0005                 # GRAF's RMSprop learning rates and R1 weight (per pixel)
   lr_d: 0.0001
   reg_param: 10.

@@ -5,7 +5,7 @@ expname: chairs_tiny
 data:
   datadir: data/chairs_tiny/images
   type: chairs
-  imsize: 32                   # the smallest image the 32² patch fits
+  imsize: 32
   white_bkgd: True
   fov: 30                      # the chair renderer's GRAF camera (configs/scenes/chairs.yaml)
   radius: 9.5,10.5             # a range, so the per-ray near/far shift runs too
@@ -25,12 +25,12 @@ z_dist:
   dim: 16                      # 8 shape + 8 appearance
   dim_appearance: 8
 ray_sampler:
-  N_samples: 1024              # 32²: the smallest patch GRAF's discriminator takes
+  N_samples: 256               # 16² patches: the smallest discriminator (libgraf_cl's 16² variant)
   min_scale: 0.25              # GRAF's sampler with annealing (scales in [0.9, 1] at first)
   max_scale: 1.
   scale_anneal: 0.0025
 discriminator:
-  ndf: 8                       # 3 → 16 → 32 → 64 → 1
+  ndf: 8                       # 3 → 32 → 64 → 1
 training:
   outdir: ./results
   batch_size: 2
