@@ -104,7 +104,8 @@ class Oracle:
         inputs:  name → numpy array (any float dtype; rounded to `dtype`)
         outputs: name → shape; `reference` returns name → torch tensor
         kinds:   name → "forward"/"gradient" per output (default: `kind`)
-        tol:     name → (rtol, atol) overrides, or one (rtol, atol) for all
+        tol:     name → (rtol, atol) overrides, or one (rtol, atol) for all;
+                 atol may be an array of the output's shape (a per-element bound)
         """
         dtype = np.dtype(dtype)
         scalars = scalars or {}
@@ -167,6 +168,8 @@ class Oracle:
                            f"(got {g.ravel()[idx].tolist()}, torch {w.ravel()[idx].tolist()})")
         finite = np.isfinite(w)
         err = np.abs(g[finite] - w[finite])
+        # atol may be one number or a per-element bound of the output's shape
+        atol = np.broadcast_to(np.asarray(atol, dtype=np.float64), w.shape)[finite]
         bound = atol + rtol * np.abs(w[finite])
         if err.size and not np.all(err <= bound):
             ratio = err / bound

@@ -13,6 +13,12 @@ dtype-rounded inputs (e.g. conv2d(|x|, |w|) + |b| for the forward) and its
 largest element gives the atol (rtol 0). The inputs the kernels see are
 exactly those rounded values (the oracle rounds them), so this is the whole
 error. In float64 the bound is ~1e-13 relative to Σ|terms|.
+
+The bound is per element (each output element's own Σ|terms|), and for long
+sums it is the random-walk estimate 2·√n·eps·Σ|terms| rather than γ_n·Σ|terms|
+(n·u): on GRAF's 512 → 1 logits layer the worst-case form is ~23× the random
+walk's, wide enough for one dropped product to pass (tests/planted/ holds a
+conv that skips one tap; tests/test_harness.py shows these bounds reject it).
 """
 import numpy as np
 import pyopencl.array as cla
@@ -41,7 +47,14 @@ def _t(a, dtype):
 
 
 def _atol(n, dtype, abs_terms):
-    return (0.0, _gamma(n, dtype) * float(torch.as_tensor(abs_terms).max()) + float(np.finfo(dtype).tiny))
+    """Per element: its own Σ|terms| times min(γ_n, 2·√n·eps) (the worst case, or the
+    random-walk model's with 2× margin: rounding errors of random sign grow as √n),
+    plus the float64 reference's own γ_n (it matters only for float64 kernels). A
+    bound from the tensor's largest Σ|terms| would let a dropped term pass."""
+    eps = float(np.finfo(dtype).eps)
+    factor = min(_gamma(n, dtype), 2.0 * np.sqrt(n) * eps) + _gamma(n, np.float64)
+    terms = torch.as_tensor(abs_terms).detach().numpy()
+    return (0.0, factor * terms + float(np.finfo(dtype).tiny))
 
 
 def _grad_input(x_shape, w, dy, s, p):

@@ -169,16 +169,17 @@ def unambiguous_u(u, bins, weights, dtype):
 
 
 def pdf_tolerance(dtype, bins, weights, u):
-    """The samples' error is ill-conditioned where a sample lands in a bin of small
+    """Per sample: its error is ill-conditioned where it lands in a bin of small
     pdf p: d sample / d cdf = Δ/p (Δ the bin width). The kernel's cdf carries ≤ ~6 eps
     (compensated partial sums, one division), the float64 reference's cumsum up to
     (Nb + 2)·eps64 plus a cancelling subtraction; so |error| ≤ (8 eps + (2 Nb + 4) eps64)·
-    max over samples of Δ/p, on top of the usual rtol for the rest of the arithmetic."""
+    Δ/p of that sample, on top of the usual rtol for the rest of the arithmetic
+    (atol: an array of the samples' shape, not one number from the worst sample)."""
     rtol, atol = TOLERANCES[(np.dtype(dtype).name, "forward")]
     b = torch.from_numpy(bins.astype(dtype).astype(np.float64))
     w = torch.from_numpy(weights.astype(dtype).astype(np.float64))
     _, _, denom, width = sample_pdf_ref(b, w, u)
-    slope = float((width.abs() / denom).max())
+    slope = (width.abs() / denom).numpy()
     nb = weights.shape[1]
     eps = float(np.finfo(dtype).eps)
     return (rtol, atol + (8 * eps + (2 * nb + 4) * F64_EPS) * slope)
@@ -385,10 +386,12 @@ def test_hierarchical_chain(oracle):
 
     rtol, atol_pdf = pdf_tolerance(np.float32, mids_np, w[:, 1:-1],
                                    torch.from_numpy(u.astype(np.float32).astype(np.float64)))
-    # pts inherit the samples' error times |d| plus the cancellation of o + d·z.
+    # pts inherit the samples' error times |d| plus the cancellation of o + d·z; the merge
+    # sorts the samples among z_vals, so here the worst sample's bound serves them all.
     _, atol_pts = pts_tolerance(np.float32, o, d, 12.5)
     oracle.check(run, ref, {"rays_o": o, "rays_d": d, "z_vals": z, "weights": w, "u": u},
-                 {"pts": (r, n + ni, 3)}, tol=(rtol, atol_pts + atol_pdf * float(np.abs(d).max())))
+                 {"pts": (r, n + ni, 3)},
+                 tol=(rtol, atol_pts + float(np.max(atol_pdf)) * float(np.abs(d).max())))
 
 
 def test_sampling_wrappers_reject_bad_arguments(queue):
