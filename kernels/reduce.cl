@@ -28,9 +28,13 @@ void reduce_sum_partial(const ulong n, const ulong chunk,
     scratch[lid] = acc;
     barrier(CLK_LOCAL_MEM_FENCE);
 
-    for (uint width = GRAF_WG_X / 2; width > 0; width >>= 1) {
-        if (lid < width) scratch[lid] += scratch[lid + width];
+    /* Halving with the odd one out carried: any work-group size, and for
+     * powers of two exactly the classic tree. */
+    for (uint width = GRAF_WG_X; width > 1;) {
+        const uint upper = (width + 1) / 2;
+        if (lid + upper < width) scratch[lid] += scratch[lid + upper];
         barrier(CLK_LOCAL_MEM_FENCE);
+        width = upper;
     }
     if (lid == 0) partial[partial_off + group] = scratch[0];
 }

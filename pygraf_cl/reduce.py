@@ -13,14 +13,15 @@ def reduce_sum_scratch_elements(n):
     return max(1, -(-n // REDUCE_CHUNK))
 
 
-def _partial(k, queue, x, n, chunk, out):
+def _partial(k, queue, x, n, chunk, out, wg):
     groups = max(1, -(-n // chunk))
-    k(queue, (groups * REDUCE_WG,), (REDUCE_WG,), np.uint64(n), np.uint64(chunk),
+    k(queue, (groups * wg,), (wg,), np.uint64(n), np.uint64(chunk),
       *buffer_and_offset(x, "x"), *buffer_and_offset(out, "out"))
 
 
-def reduce_sum(x, out=None, scratch=None):
-    """The sum of all of x as a 1-element array (pairwise, two passes)."""
+def reduce_sum(x, out=None, scratch=None, wg=REDUCE_WG):
+    """The sum of all of x as a 1-element array (pairwise, two passes).
+    wg: the work-group size (any size the device allows; the C library uses 64)."""
     if out is None:
         out = cla.empty(x.queue, (1,), x.dtype)
     n = x.size
@@ -34,9 +35,9 @@ def reduce_sum(x, out=None, scratch=None):
     if n == 0:
         out.fill(0)
         return out
-    k = get_kernel(x.context, "reduce", "reduce_sum_partial", BuildOptions(dtype=x.dtype, wg_x=REDUCE_WG))
-    _partial(k, x.queue, x, n, REDUCE_CHUNK, scratch)
-    _partial(k, x.queue, scratch, groups, groups, out)
+    k = get_kernel(x.context, "reduce", "reduce_sum_partial", BuildOptions(dtype=x.dtype, wg_x=wg))
+    _partial(k, x.queue, x, n, REDUCE_CHUNK, scratch, wg)
+    _partial(k, x.queue, scratch, groups, groups, out, wg)
     return out
 
 

@@ -29,6 +29,16 @@ def test_reduce_sum(oracle, n, dtype):
                  tol=_sum_tol(dtype, x32))
 
 
+@pytest.mark.parametrize("wg", (1, 2, 7, 16, 48, 256))
+@pytest.mark.parametrize("n", (1, 5, 4095, 4097, 3 * 4096 + 37))
+def test_reduce_sum_work_group_sizes(oracle, n, wg):
+    """The in-group tree at powers of two and at odd sizes (1, 7, 48: the halving
+    carries the odd partial), and chunks that do not fill the group."""
+    x = oracle.randn(n)
+    oracle.check(lambda x, y: red.reduce_sum(x, out=y, wg=wg), lambda x: {"y": x.sum().reshape(1)},
+                 {"x": x}, {"y": (1,)}, tol=_sum_tol(np.float32, x.astype(np.float32)))
+
+
 @pytest.mark.parametrize("dtype", DTYPES, ids=lambda d: np.dtype(d).name)
 @pytest.mark.parametrize("rows,cols", [(1, 1), (7, 3), (65, 9), (33, 256), (130, 1)])
 def test_reduce_sum_rows(oracle, rows, cols, dtype):
