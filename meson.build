@@ -156,8 +156,9 @@ graf_cl_exe = executable('graf-cl',
     'host/graf-cl/cmd_dataset.c',
     'host/graf-cl/sample_images.c',
     'host/graf-cl/cmd_train.c',
+    'host/graf-cl/cmd_sample.c',
   ),
-  dependencies: [graf_cl_dep, m_dep],
+  dependencies: [graf_cl_dep, cjson_dep, m_dep],
   install: true)
 
 if get_option('examples')

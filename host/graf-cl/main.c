@@ -21,6 +21,7 @@ static const command commands[] = {
     {"render", cmd_render, "render images from a generator checkpoint"},
     {"dataset", cmd_dataset, "render a chair dataset (Aubry or GRAF layout) from chairs or OBJ meshes"},
     {"train", cmd_train, "train GRAF on an image folder from a GRAF-style YAML config"},
+    {"sample", cmd_sample, "GRAF's test grid and rotation/elevation GIFs of a trained generator"},
 };
 
 static void usage(FILE *out)
