@@ -16,6 +16,7 @@ from PIL import Image
 from safetensors.torch import save_file
 
 import graf_torch as gt
+from oracle import build_path
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = os.path.join(ROOT, "configs", "chairs_tiny.yaml")
@@ -33,12 +34,7 @@ SWEEP_CODES = 4  # SAMPLE_SWEEP_CODES
 
 
 def _graf_cl():
-    exe = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build")), "graf-cl")
-    if not os.path.exists(exe):
-        if os.environ.get("CI") or os.environ.get("GRAF_CL_BUILD_DIR"):
-            pytest.fail(f"graf-cl not built at {exe}")
-        pytest.skip(f"graf-cl not built at {exe}")
-    return exe
+    return build_path("graf-cl")
 
 
 def _run(*args, check=True):
