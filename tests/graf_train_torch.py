@@ -21,10 +21,10 @@ One iteration (GRAF's train.py order, trainer.h):
     backward; RMSprop on weight_orig. Each D forward in training mode runs one
     power iteration (torch.nn.utils.spectral_norm: v ← normalize(Wᵀu),
     u ← normalize(Wv), σ = uᵀWv), so u, v move twice in the D step.
-  G step — render with the g draws (with gradients), rgb·2 − 1 into NCHW
+  G step — render with the g draws, rgb·2 − 1 into NCHW
     [B, 3, P, P] (ray p = j·P + i → row j, column i); D(hflip(x)) in training
     mode (u, v move a third time); BCE(·, 1) (non-saturating); backward into G
-    only; RMSprop on G; EMA generator_test ← β·ema + (1 − β)·G.
+    only (through the images, ray chunk by ray chunk, to bound memory); RMSprop on G; EMA generator_test ← β·ema + (1 − β)·G.
   RMSprop is torch's: sq ← α·sq + (1 − α)·g²; p ← p − lr·g/(√sq + ε), α 0.99,
     ε 1e-8, no momentum; step ← step + 1. lr are the draws' lr.g, lr.d.
 
@@ -216,21 +216,38 @@ def grid_rays(setup, c2w, grid):
     return sample(ro), sample(rd)
 
 
-def render_patches(net, setup, z, c2w, grid, t_rand, noise, noise_std):
+def _render_rays(net, setup, z, ro, rd, t_rand, noise, noise_std):
+    z_vals = stratified(ro, rd, setup.near, setup.far, setup.n_samples, setup.radius_max, t_rand)
+    raw = gt._query(net, z, ro, rd, z_vals, setup.dim_appearance, setup.multires, setup.multires_views,
+                    setup.use_viewdirs)
+    nz = None if noise is None or noise_std == 0 else noise_std * noise
+    return composite(raw, z_vals, rd, nz, setup.white_bkgd, setup.stable)
+
+
+def render_patches(net, setup, z, c2w, grid, t_rand, noise, noise_std, d_rgb=None, chunk=1024):
     """GRAF's training render of B patches: rgb [B, P·P, 3] in [0, 1] (before
     ×2−1) and the last sample's σ_raw + noise [B, P·P]. t_rand / noise
-    [B, P·P, N] (None: no jitter / no noise)."""
+    [B, P·P, N] (None: no jitter / no noise).
+
+    d_rgb [B, P·P, 3] (optional): instead of keeping one graph of the whole
+    batch (GRAF's shapes: gigabytes in float64), render `chunk` rays at a
+    time and backpropagate d_rgb's rows into the network's .grad right away:
+    rays are independent given z, so this is the same gradient. The returned
+    rgb is then detached."""
     rgbs, last = [], []
     for b in range(z.shape[0]):
         ro, rd = grid_rays(setup, c2w[b], grid[b])
-        z_vals = stratified(ro, rd, setup.near, setup.far, setup.n_samples, setup.radius_max,
-                            None if t_rand is None else t_rand[b])
-        raw = gt._query(net, z[b], ro, rd, z_vals, setup.dim_appearance, setup.multires, setup.multires_views,
-                        setup.use_viewdirs)
-        nz = None if noise is None or noise_std == 0 else noise_std * noise[b]
-        rgb, sig = composite(raw, z_vals, rd, nz, setup.white_bkgd, setup.stable)
-        rgbs.append(rgb)
-        last.append(sig)
+        parts = []
+        for r0 in range(0, ro.shape[0], ro.shape[0] if d_rgb is None else chunk):
+            sl = slice(r0, r0 + (ro.shape[0] if d_rgb is None else chunk))
+            rgb, sig = _render_rays(net, setup, z[b], ro[sl], rd[sl], None if t_rand is None else t_rand[b, sl],
+                                    None if noise is None else noise[b, sl], noise_std)
+            if d_rgb is not None:
+                (rgb * d_rgb[b, sl]).sum().backward()
+                rgb, sig = rgb.detach(), sig.detach()
+            parts.append((rgb, sig))
+        rgbs.append(torch.cat([p[0] for p in parts]))
+        last.append(torch.cat([p[1] for p in parts]))
     return torch.stack(rgbs), torch.stack(last)
 
 
@@ -306,11 +323,18 @@ def replay_iteration(state, draws, setup, dtype=torch.float64, d_for_g=None):
             p.copy_(out[key] if d_for_g is None else d_for_g[key].to(dtype))
 
     # ---- G step
-    D.zero_grad()
-    x_gen, last_g = fakes(G, setup, draws, "g", dtype)
+    # The loss's gradient w.r.t. the images first, then into G ray chunk by
+    # ray chunk (render_patches' d_rgb): the chain rule, not a different step.
+    with torch.no_grad():
+        x_gen, last_g = fakes(G, setup, draws, "g", dtype)
+    x_gen.requires_grad_()
     loss_g = bce(D.main(hflip(x_gen, draws["g.flip"])).view(-1), 1.0)
+    d_x = torch.autograd.grad(loss_g, x_gen)[0]
+    d_rgb01 = 2.0 * d_x.permute(0, 2, 3, 1).reshape(d_x.shape[0], -1, 3)  # through rgb·2 − 1 and the NCHW view
     G.zero_grad()
-    loss_g.backward(inputs=[p for _, p in g_params])
+    g = lambda k: draws[f"g.{k}"].to(dtype)
+    render_patches(G, setup, g("z"), g("poses"), g("grid"), g("t_rand"), g("noise"), float(draws["g.noise_std"]),
+                   d_rgb=d_rgb01)
     losses["loss.g"] = loss_g.detach()
     with torch.no_grad():
         for name in ("weight_u", "weight_v"):
@@ -326,7 +350,7 @@ def replay_iteration(state, draws, setup, dtype=torch.float64, d_for_g=None):
             if setup.ema:
                 ema = "generator_test." + name
                 out[ema] = setup.beta * state[ema].to(dtype) + (1.0 - setup.beta) * out[key]
-    return Replay(out, losses, grads, x_fake.detach(), x_gen.detach(), {"d": last_d, "g": last_g.detach()})
+    return Replay(out, losses, grads, x_fake.detach(), x_gen.detach(), {"d": last_d, "g": last_g})
 
 
 # ------------------------------------------------------------- GRAF's samplers (checks)
