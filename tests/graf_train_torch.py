@@ -105,6 +105,7 @@ class Setup:
     ema: bool
     beta: float
     stable: bool = False     # libgraf_cl's log-space compositing (not GRAF's); GRAF: False
+    perturb: bool = True     # nerf.perturb: stratified jitter in training (GRAF: 1)
 
     @staticmethod
     def from_config(cfg, stable=None):
@@ -125,7 +126,8 @@ class Setup:
             ndf=int(_num(cfg, "discriminator.ndf", 64)), reg_param=_num(cfg, "training.reg_param", 10),
             r1_per_image=str(cfg.get("training.r1_normalisation", "per_pixel")) == "per_image",
             ema=_flag(cfg, "training.take_model_average", True),
-            beta=_num(cfg, "training.model_average_beta", 0.999), stable=bool(stable))
+            beta=_num(cfg, "training.model_average_beta", 0.999), stable=bool(stable),
+            perturb=_num(cfg, "nerf.perturb", 1) > 0)
 
 
 # ------------------------------------------------------------- the models
@@ -224,7 +226,7 @@ def _render_rays(net, setup, z, ro, rd, t_rand, noise, noise_std):
     return composite(raw, z_vals, rd, nz, setup.white_bkgd, setup.stable)
 
 
-def render_patches(net, setup, z, c2w, grid, t_rand, noise, noise_std, d_rgb=None, chunk=1024):
+def render_patches(net, setup, z, c2w, grid, t_rand, noise, noise_std, d_rgb=None, chunk=256):
     """GRAF's training render of B patches: rgb [B, P·P, 3] in [0, 1] (before
     ×2−1) and the last sample's σ_raw + noise [B, P·P]. t_rand / noise
     [B, P·P, N] (None: no jitter / no noise).
@@ -258,8 +260,8 @@ def to_images(rgb01, P):
 
 def fakes(net, setup, draws, phase, dtype):
     d = lambda k: draws[f"{phase}.{k}"].to(dtype)
-    rgb, last = render_patches(net, setup, d("z"), d("poses"), d("grid"), d("t_rand"), d("noise"),
-                               float(draws[f"{phase}.noise_std"]))
+    rgb, last = render_patches(net, setup, d("z"), d("poses"), d("grid"), d("t_rand") if setup.perturb else None,
+                               d("noise"), float(draws[f"{phase}.noise_std"]))
     return to_images(rgb, setup.patch), last
 
 
@@ -333,8 +335,8 @@ def replay_iteration(state, draws, setup, dtype=torch.float64, d_for_g=None):
     d_rgb01 = 2.0 * d_x.permute(0, 2, 3, 1).reshape(d_x.shape[0], -1, 3)  # through rgb·2 − 1 and the NCHW view
     G.zero_grad()
     g = lambda k: draws[f"g.{k}"].to(dtype)
-    render_patches(G, setup, g("z"), g("poses"), g("grid"), g("t_rand"), g("noise"), float(draws["g.noise_std"]),
-                   d_rgb=d_rgb01)
+    render_patches(G, setup, g("z"), g("poses"), g("grid"), g("t_rand") if setup.perturb else None, g("noise"),
+                   float(draws["g.noise_std"]), d_rgb=d_rgb01)
     losses["loss.g"] = loss_g.detach()
     with torch.no_grad():
         for name in ("weight_u", "weight_v"):

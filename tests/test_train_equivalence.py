@@ -43,7 +43,7 @@ regenerated u, v, r and valid look-at poses within the config's ranges;
 patches GRAF's FlexGridRaySampler within the annealed scale range), the
 learning rates MultiStepLR's and the noise std GRAF's decay.
 
-Sizes: a small network at B 2 for two iterations, and one iteration at GRAF's
+Sizes: configs/chairs_tiny.yaml (2×32 net, B 2, 32² patches) for three iterations, and one iteration at GRAF's
 real shapes (8×256, B 8, 32², 64 samples; marked slow, run by CI: minutes on
 2 cores, mostly the float64 replay).
 """
@@ -89,13 +89,13 @@ def traced_run(tmp, size, models, iterations, overrides):
     data, out, trace = tmp / "chairs", tmp / "out", tmp / "trace"
     _run([exe, "dataset", "chairs", "--out", str(data), "--models", str(models), "--size", str(size),
           "--layout", "graf"])
-    sets = [f"data.datadir={data}", f"data.imsize={size}"] + overrides
+    sets = [f"data.datadir={data / 'images'}", f"data.imsize={size}"] + overrides
     args = [exe, "train", os.path.join(ROOT, "configs", "chairs_tiny.yaml"), "--iterations", str(iterations),
             "--trace", str(trace), "--out", str(out)]
     for s in sets:
         args += ["--set", s]
     _run(args)
-    return trace, data
+    return trace, data / "images"
 
 
 def load_iteration(trace, i):
@@ -285,7 +285,10 @@ def check_draws(queue, draws, cfg, meta, it, data_dir):
         # float32 sampling position error ≤ eps32·size pixels, times a slope ≤ 2 per pixel, + the arithmetic
         bound = 4 * EPS32 * img.shape[-1] + 1e-6
         err = float((draws["real.pixels"][b].double() - want).abs().max())
-        assert err <= bound, f"real.pixels[{b}] ({files[int(idx[b])]}): error {err:.3e} > {bound:.3e}"
+        mirrored = float((draws["real.pixels"][b].double() - want.flip(-1)).abs().max())
+        assert err <= bound, (f"real.pixels[{b}] ({files[int(idx[b])]}, real.flip {int(draws['real.flip'][b])}): "
+                              f"error {err:.3e} > {bound:.3e}" +
+                              (" — it is the mirror of the expected patch" if mirrored <= bound else ""))
 
 
 def _check_look_at(c2w, umin, umax, vmin, vmax, rmin, rmax):
@@ -314,21 +317,23 @@ def _read_image(name, data_dir):
 
 
 # ------------------------------------------------------------------ tests
-TINY = ["training.batch_size=2", "ray_sampler.N_samples=1024", "nerf.N_samples=8", "nerf.netdepth=4",
-        "nerf.netwidth=32", "discriminator.ndf=8", "nerf.multires=4", "training.take_model_average=true"]
+# configs/chairs_tiny.yaml as it is (2×32 net, B 2, 32² patches, 8 samples, a
+# radius range, milestones at 2 and 4): three iterations, so the third uses
+# the first learning-rate milestone. A fresh training seed each run.
+ITERATIONS = 3
 
 
 @pytest.fixture(scope="module")
 def tiny_trace(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("tiny")
     seed = int.from_bytes(os.urandom(4), "little")
-    trace, data = traced_run(tmp, 32, 2, 2, TINY + [f"training.seed={seed}"])
+    trace, data = traced_run(tmp, 32, 2, ITERATIONS, [f"training.seed={seed}"])
     return trace, data, seed
 
 
-def test_replay_of_two_traced_iterations(tiny_trace):
+def test_replay_of_traced_iterations(tiny_trace):
     trace, _, seed = tiny_trace
-    for i in (1, 2):
+    for i in range(1, ITERATIONS + 1):
         prev, cur, draws, meta = load_iteration(trace, i)
         setup = gtt.Setup.from_config(gtt.config_from(meta))
         compare_iteration(prev, cur, draws, setup, f"iteration {i} [training.seed {seed}]").check()
@@ -336,7 +341,7 @@ def test_replay_of_two_traced_iterations(tiny_trace):
 
 def test_draws_are_grafs(tiny_trace, queue):
     trace, data, _ = tiny_trace
-    for i in (1, 2):
+    for i in range(1, ITERATIONS + 1):
         _, _, draws, meta = load_iteration(trace, i)
         check_draws(queue, draws, gtt.config_from(meta), meta, i - 1, data)
 
@@ -346,7 +351,8 @@ def test_replay_at_grafs_shapes(tmp_path, queue):
     """One iteration at GRAF's real shapes: 8×256 net, B 8, 32² patches, 64 samples (multires 10)."""
     seed = int.from_bytes(os.urandom(4), "little")
     sets = ["training.batch_size=8", "ray_sampler.N_samples=1024", "nerf.N_samples=64", "nerf.netdepth=8",
-            "nerf.netwidth=256", "discriminator.ndf=64", "nerf.multires=10", f"training.seed={seed}"]
+            "nerf.netwidth=256", "discriminator.ndf=64", "nerf.multires=10", "nerf.multires_views=4",
+            "z_dist.dim=256", "z_dist.dim_appearance=128", f"training.seed={seed}"]
     trace, data = traced_run(tmp_path, 64, 1, 1, sets)
     prev, cur, draws, meta = load_iteration(trace, 1)
     cfg = gtt.config_from(meta)
