@@ -43,7 +43,7 @@ regenerated u, v, r and valid look-at poses within the config's ranges;
 patches GRAF's FlexGridRaySampler within the annealed scale range), the
 learning rates MultiStepLR's and the noise std GRAF's decay.
 
-Sizes: configs/chairs_tiny.yaml (2×32 net, B 2, 32² patches) for three iterations, and one iteration at GRAF's
+Sizes: configs/chairs_tiny.yaml (2×32 net, B 2, 16² patches) for three iterations, and one iteration at GRAF's
 real shapes (8×256, B 8, 32², 64 samples; marked slow, run by CI: minutes on
 2 cores, mostly the float64 replay).
 """
@@ -176,6 +176,7 @@ def compare_iteration(prev, cur, draws, setup, tag):
     rep = Report(tag)
     lr = {"generator.": float(draws["lr.g"]), "discriminator.": float(draws["lr.d"])}
     undetermined = total = 0
+    worst_und = (0.0, "")
     for prefix, opt in (("generator.", "g_optimizer"), ("discriminator.", "d_optimizer")):
         names = [k for k in r64.grads if k.startswith(prefix)]
         for idx, key in enumerate(names):
@@ -188,6 +189,7 @@ def compare_iteration(prev, cur, draws, setup, tag):
             assert float(cur[step_key]) == float(prev[step_key]) + 1, f"{tag}: {step_key}"
             undetermined += int(und.sum())
             total += und.numel()
+            worst_und = max(worst_und, (float(und.double().mean()), key))
             if prefix == "generator." and setup.ema:
                 ema = "generator_test." + key[len(prefix):]
                 lo = setup.beta * prev[ema] + (1 - setup.beta) * p_lo
@@ -206,7 +208,7 @@ def compare_iteration(prev, cur, draws, setup, tag):
     rep.lines.append("losses C / torch64: " + ", ".join(f"{k[5:]} {losses[k]:.6g} / {float(r64.losses[k]):.6g}"
                                                       for k in losses))
     rep.lines.append(f"{undetermined} of {total} parameters have a gradient within its float32 bound of 0 "
-                     "(update sign undetermined)")
+                     f"(update sign undetermined; most in {worst_und[1]}: {100 * worst_und[0]:.1f} %)")
     assert set(cur) >= set(r64.state), f"{tag}: state lacks {sorted(set(r64.state) - set(cur))[:5]}"
     return rep
 
@@ -317,9 +319,9 @@ def _read_image(name, data_dir):
 
 
 # ------------------------------------------------------------------ tests
-# configs/chairs_tiny.yaml as it is (2×32 net, B 2, 32² patches, 8 samples, a
-# radius range, milestones at 2 and 4): three iterations, so the third uses
-# the first learning-rate milestone. A fresh training seed each run.
+# configs/chairs_tiny.yaml (2×32 net, B 2, 16² patches, 8 samples, a radius
+# range, milestones at 2 and 4) with both flips on: three iterations, so the
+# third uses the first learning-rate milestone. A fresh training seed each run.
 ITERATIONS = 3
 
 
@@ -327,7 +329,9 @@ ITERATIONS = 3
 def tiny_trace(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("tiny")
     seed = int.from_bytes(os.urandom(4), "little")
-    trace, data = traced_run(tmp, 32, 2, ITERATIONS, [f"training.seed={seed}"])
+    # both flips on (GRAF's celebA/cats data.flip, cub's discriminator.hflip), so their paths run too
+    trace, data = traced_run(tmp, 32, 2, ITERATIONS, [f"training.seed={seed}", "data.flip=true",
+                                                      "discriminator.hflip=true"])
     return trace, data, seed
 
 

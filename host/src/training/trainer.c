@@ -401,8 +401,9 @@ static graf_status real_batch(graf_trainer *t, double min_scale, trace_ctx *tc, 
         if (flips[b]) par[3 * b + 1] = -par[3 * b + 1];
     TRY(train_write(t, t->real_extract_patch, B * 3, par));
     float flip_values[4096];
-    for (size_t b = 0; b < B; ++b) flip_values[b] = flips[b] ? 1.0f : 0.0f;
-    TRY(train_write(t, t->real_u, B, flip_values)); /* now 1/0: image_hflip with p = 0.5 */
+    /* graf_image_hflip mirrors image b where u[b] < p: 0 for a flip, 1 for none */
+    for (size_t b = 0; b < B; ++b) flip_values[b] = flips[b] ? 0.0f : 1.0f;
+    TRY(train_write(t, t->real_u, B, flip_values));
 
     graf_tensor ep = t2(t->real_extract_patch, B, 3);
     graf_tensor raw = t4(t->real_raw, B, 3, P, P), x = t4(t->real_x, B, 3, P, P);
