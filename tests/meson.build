@@ -17,6 +17,7 @@ c_tests = [
   'test_conv',
   'test_mlp',
   'test_discriminator',
+  'test_image_folder',
   'test_train_config',
 ]
 foreach name : c_tests

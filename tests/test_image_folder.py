@@ -30,24 +30,17 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from oracle import fresh_seed
+from oracle import build_path, fresh_seed
 
 PIL = pytest.importorskip("PIL", reason="Pillow (requirements-test.txt) is the reference of torchvision's resize")
 from PIL import Image  # noqa: E402
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-BUILD = os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build"))
 BIG = str(1 << 30)
 F64_TOL = 0.5 + 1e-3
 
 
 def _exe(name):
-    path = os.path.join(BUILD, *name.split("/"))
-    if not os.path.exists(path):
-        if os.environ.get("CI") == "true" or "GRAF_CL_BUILD_DIR" in os.environ:
-            raise AssertionError(f"{path} is not built")
-        pytest.skip(f"{path} not built (ninja -C build)")
-    return path
+    return build_path(*name.split("/"))
 
 
 def probe(path, imsize, *cmds, crop=0, max_device=BIG, max_host=BIG, out=None, fail=False):

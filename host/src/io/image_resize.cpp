@@ -6,6 +6,7 @@
 #include <OpenImageIO/imagebuf.h>
 #include <OpenImageIO/imagebufalgo.h>
 #include <OpenImageIO/imageio.h>
+#include <OpenImageIO/parallel.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -26,6 +27,14 @@ graf_status fail(char *err, size_t err_len, graf_status status, const std::strin
     return graf_fail(nullptr, status, "%s", msg.c_str());
 }
 
+// The internal functions put their one-line message in `why` (and log
+// nothing, so that parallel decodes report only the first failure).
+graf_status note(std::string &why, graf_status status, const std::string &msg)
+{
+    why = msg;
+    return status;
+}
+
 // OpenImageIO's messages can span lines; an error here is one line.
 std::string one_line(std::string s)
 {
@@ -42,45 +51,45 @@ struct FilterDeleter {
 // window (x0, y0, w, h). Colour is read straight (unassociated) where the
 // format allows it; a premultiplied file (EXR) is composited as such.
 graf_status decode_rgb(const std::string &path, unsigned center_crop, std::vector<float> &rgb, int &w,
-                       int &h, char *err, size_t err_len)
+                       int &h, std::string &why)
 {
     // Missing or unreadable files are I/O errors; the rest is the decoder's word.
     if (FILE *f = std::fopen(path.c_str(), "rb")) {
         std::fclose(f);
     } else {
-        return fail(err, err_len, GRAF_ERROR_IO, path + ": cannot open (" + std::strerror(errno) + ")");
+        return note(why, GRAF_ERROR_IO, path + ": cannot open (" + std::strerror(errno) + ")");
     }
     OIIO::ImageSpec config;
     config.attribute("oiio:UnassociatedAlpha", 1);
     auto in = OIIO::ImageInput::open(path, &config);
     if (!in) {
-        std::string why = one_line(OIIO::geterror());
-        return fail(err, err_len, GRAF_ERROR_PARSE, path + ": cannot read as an image (" + why + ")");
+        std::string reason = one_line(OIIO::geterror());
+        return note(why, GRAF_ERROR_PARSE, path + ": cannot read as an image (" + reason + ")");
     }
     const OIIO::ImageSpec spec = in->spec();
     const int fw = spec.width, fh = spec.height, c = spec.nchannels;
     if (fw <= 0 || fh <= 0 || c <= 0 || (size_t)fw * fh > ((size_t)1 << 28)) {
         in->close();
-        return fail(err, err_len, GRAF_ERROR_PARSE,
+        return note(why, GRAF_ERROR_PARSE,
                     path + ": unsupported image size " + std::to_string(fw) + "x" + std::to_string(fh));
     }
     if (center_crop && ((unsigned)fw < center_crop || (unsigned)fh < center_crop)) {
         in->close();
-        return fail(err, err_len, GRAF_ERROR_CONFIG,
+        return note(why, GRAF_ERROR_CONFIG,
                     path + ": " + std::to_string(fw) + "x" + std::to_string(fh) +
                         " image is smaller than center_crop " + std::to_string(center_crop));
     }
     std::vector<float> px((size_t)fw * fh * c);
     if (!in->read_image(0, 0, 0, c, OIIO::TypeDesc::FLOAT, px.data())) {
-        std::string why = one_line(in->geterror());
+        std::string reason = one_line(in->geterror());
         in->close();
-        return fail(err, err_len, GRAF_ERROR_PARSE, path + ": decoding failed (" + why + ")");
+        return note(why, GRAF_ERROR_PARSE, path + ": decoding failed (" + reason + ")");
     }
     // Some decoders report trouble (a truncated file) without failing the read.
     if (in->has_error()) {
-        std::string why = one_line(in->geterror());
+        std::string reason = one_line(in->geterror());
         in->close();
-        return fail(err, err_len, GRAF_ERROR_PARSE, path + ": decoding failed (" + why + ")");
+        return note(why, GRAF_ERROR_PARSE, path + ": decoding failed (" + reason + ")");
     }
     const bool straight = in->spec().get_int_attribute("oiio:UnassociatedAlpha", 0) != 0;
     in->close();
@@ -118,7 +127,7 @@ graf_status decode_rgb(const std::string &path, unsigned center_crop, std::vecto
 // (1 inside, 0 in the border) outside its display window; dividing by the
 // resized coverage is PIL's renormalisation.
 graf_status resize_like_pil(const std::vector<float> &rgb, int w, int h, int ow, int oh, OIIO::ImageBuf &out,
-                            const std::string &path, char *err, size_t err_len)
+                            const std::string &path, std::string &why)
 {
     const int px = (int)std::ceil(std::max(1.0, (double)w / ow)) + 1;
     const int py = (int)std::ceil(std::max(1.0, (double)h / oh)) + 1;
@@ -136,10 +145,10 @@ graf_status resize_like_pil(const std::vector<float> &rgb, int w, int h, int ow,
     const float fx = 2.0f * std::max(1.0f, (float)ow / (float)w);
     const float fy = 2.0f * std::max(1.0f, (float)oh / (float)h);
     std::unique_ptr<OIIO::Filter2D, FilterDeleter> filter(OIIO::Filter2D::create("triangle", fx, fy));
-    if (!filter) return fail(err, err_len, GRAF_ERROR_UNSUPPORTED, path + ": OpenImageIO has no triangle filter");
+    if (!filter) return note(why, GRAF_ERROR_UNSUPPORTED, path + ": OpenImageIO has no triangle filter");
     OIIO::ImageBuf covered(OIIO::ImageSpec(ow, oh, 4, OIIO::TypeDesc::FLOAT));
     if (!OIIO::ImageBufAlgo::resize(covered, in, filter.get(), OIIO::ROI(), 1))
-        return fail(err, err_len, GRAF_ERROR_PARSE, path + ": resize failed (" + one_line(covered.geterror()) + ")");
+        return note(why, GRAF_ERROR_PARSE, path + ": resize failed (" + one_line(covered.geterror()) + ")");
     std::vector<float> px4((size_t)ow * oh * 4);
     covered.get_pixels(OIIO::ROI(0, ow, 0, oh, 0, 1, 0, 4), OIIO::TypeDesc::FLOAT, px4.data());
     std::vector<float> px3((size_t)ow * oh * 3);
@@ -160,16 +169,16 @@ extern "C" unsigned graf_center_crop_offset(unsigned size, unsigned crop)
     return k % 2 == 0 ? k : k + 1; // Python rounds halves to even
 }
 
-extern "C" graf_status graf_image_read_graf(const char *path, unsigned center_crop, unsigned imsize,
-                                            unsigned char *rgb, char *err, size_t err_len)
+namespace {
+
+graf_status read_one(const std::string &p, unsigned center_crop, unsigned imsize, unsigned char *rgb,
+                     std::string &why)
 {
-    if (!path || !rgb) return fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "image_read_graf: NULL path or output");
-    const std::string p(path);
-    if (imsize < 1) return fail(err, err_len, GRAF_ERROR_CONFIG, p + ": imsize must be at least 1");
+    if (imsize < 1) return note(why, GRAF_ERROR_CONFIG, p + ": imsize must be at least 1");
     try {
         std::vector<float> src;
         int w = 0, h = 0;
-        graf_status st = decode_rgb(p, center_crop, src, w, h, err, err_len);
+        graf_status st = decode_rgb(p, center_crop, src, w, h, why);
         if (st != GRAF_SUCCESS) return st;
 
         // torchvision Resize(int): the shorter side to imsize, the longer one
@@ -181,24 +190,54 @@ extern "C" graf_status graf_image_read_graf(const char *path, unsigned center_cr
 
         OIIO::ImageBuf resized;
         if (ow != w || oh != h) {
-            st = resize_like_pil(src, w, h, ow, oh, resized, p, err, err_len);
+            st = resize_like_pil(src, w, h, ow, oh, resized, p, why);
             if (st != GRAF_SUCCESS) return st;
         } else {
             resized.reset(OIIO::ImageSpec(w, h, 3, OIIO::TypeDesc::FLOAT));
             resized.set_pixels(OIIO::ROI(0, w, 0, h, 0, 1, 0, 3), OIIO::TypeDesc::FLOAT, src.data());
         }
-        const OIIO::ImageBuf *out = &resized;
         // CenterCrop(imsize) to a square, then one rounding to 8 bits.
         const int x0 = (int)graf_center_crop_offset((unsigned)ow, imsize);
         const int y0 = (int)graf_center_crop_offset((unsigned)oh, imsize);
         std::vector<float> square((size_t)imsize * imsize * 3);
         OIIO::ROI roi(x0, x0 + (int)imsize, y0, y0 + (int)imsize, 0, 1, 0, 3);
-        if (!out->get_pixels(roi, OIIO::TypeDesc::FLOAT, square.data()))
-            return fail(err, err_len, GRAF_ERROR_PARSE, p + ": crop failed (" + one_line(out->geterror()) + ")");
+        if (!resized.get_pixels(roi, OIIO::TypeDesc::FLOAT, square.data()))
+            return note(why, GRAF_ERROR_PARSE, p + ": crop failed (" + one_line(resized.geterror()) + ")");
         for (size_t i = 0; i < square.size(); ++i)
             rgb[i] = (unsigned char)std::floor(std::clamp(square[i], 0.0f, 1.0f) * 255.0f + 0.5f);
     } catch (const std::exception &e) {
-        return fail(err, err_len, GRAF_ERROR_IO, p + ": reading failed (" + one_line(e.what()) + ")");
+        return note(why, GRAF_ERROR_IO, p + ": reading failed (" + one_line(e.what()) + ")");
     }
+    return GRAF_SUCCESS;
+}
+
+}  // namespace
+
+extern "C" graf_status graf_image_read_graf(const char *path, unsigned center_crop, unsigned imsize,
+                                            unsigned char *rgb, char *err, size_t err_len)
+{
+    if (!path || !rgb) return fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "image_read_graf: NULL path or output");
+    std::string why;
+    graf_status st = read_one(path, center_crop, imsize, rgb, why);
+    return st == GRAF_SUCCESS ? st : fail(err, err_len, st, why);
+}
+
+extern "C" graf_status graf_image_read_graf_many(const char *const *paths, size_t n, unsigned center_crop,
+                                                 unsigned imsize, unsigned char *rgb, char *err, size_t err_len)
+{
+    if (!paths || (!rgb && n)) return fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "image_read_graf_many: NULL paths or output");
+    const size_t bytes = (size_t)imsize * imsize * 3;
+    std::vector<graf_status> status(n, GRAF_SUCCESS);
+    std::vector<std::string> why(n);
+    try {
+        OIIO::parallel_for(uint64_t(0), uint64_t(n), [&](uint64_t i) {
+            status[i] = paths[i] ? read_one(paths[i], center_crop, imsize, rgb + i * bytes, why[i])
+                                 : note(why[i], GRAF_ERROR_NULL_HANDLE, "image_read_graf_many: NULL path");
+        });
+    } catch (const std::exception &e) {
+        return fail(err, err_len, GRAF_ERROR_IO, std::string("image_read_graf_many: ") + one_line(e.what()));
+    }
+    for (size_t i = 0; i < n; ++i)  // the first failure in list order, whatever finished first
+        if (status[i] != GRAF_SUCCESS) return fail(err, err_len, status[i], why[i]);
     return GRAF_SUCCESS;
 }

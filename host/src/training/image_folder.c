@@ -214,6 +214,9 @@ static graf_status ensure_buffer(graf_image_folder *ds, cl_mem *buf, size_t *cap
                                  const char *what, char *err, size_t err_len)
 {
     if (*buf && *capacity >= want) return GRAF_SUCCESS;
+    if (want > SIZE_MAX / unit)
+        return graf_io_fail(err, err_len, GRAF_ERROR_SIZE_OVERFLOW, "image_folder: %s: %zu × %zu bytes overflows", what,
+                            want, unit);
     if (*buf) clReleaseMemObject(*buf);
     *buf = NULL;
     *capacity = 0;
@@ -234,20 +237,44 @@ static graf_status upload(graf_image_folder *ds, cl_mem buf, size_t offset, size
     return e == CL_SUCCESS ? GRAF_SUCCESS : cl_fail(err, err_len, e, what);
 }
 
+/* Images first … first+n−1 into rgb, decoded in parallel. */
+static graf_status decode_range(graf_image_folder *ds, size_t first, size_t n, unsigned char *rgb, char *err,
+                                size_t err_len)
+{
+    if (ds->single_file) return decode(ds, first, rgb, err, err_len);
+    char **paths = calloc(n, sizeof *paths);
+    graf_status st = paths ? GRAF_SUCCESS
+                           : graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory");
+    for (size_t k = 0; k < n && !st; ++k)
+        if (!(paths[k] = join(ds->root, ds->files[first + k])))
+            st = graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory");
+    if (!st)
+        st = graf_image_read_graf_many((const char *const *)paths, n, ds->center_crop, ds->imsize, rgb, err, err_len);
+    for (size_t k = 0; paths && k < n; ++k) free(paths[k]);
+    free(paths);
+    return st;
+}
+
+/* Images per decoding chunk at open: a bounded host buffer. */
+static size_t chunk_images(const graf_image_folder *ds)
+{
+    size_t chunk = UPLOAD_CHUNK_BYTES / ds->image_bytes;
+    if (chunk < 1) chunk = 1;
+    return chunk > ds->count ? ds->count : chunk;
+}
+
 /* Decodes every image once, chunk by chunk, into the resident buffer. */
 static graf_status load_resident(graf_image_folder *ds, char *err, size_t err_len)
 {
     graf_status st = ensure_buffer(ds, &ds->images, &ds->images_capacity, ds->count, ds->image_bytes,
                                    "allocating the dataset on the device", err, err_len);
     if (st) return st;
-    size_t chunk = UPLOAD_CHUNK_BYTES / ds->image_bytes;
-    if (chunk < 1) chunk = 1;
-    if (chunk > ds->count) chunk = ds->count;
+    const size_t chunk = chunk_images(ds);
     unsigned char *host = malloc(chunk * ds->image_bytes);
     if (!host) return graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory for uploads");
     for (size_t first = 0; first < ds->count && !st; first += chunk) {
         size_t n = ds->count - first < chunk ? ds->count - first : chunk;
-        for (size_t k = 0; k < n && !st; ++k) st = decode(ds, first + k, host + k * ds->image_bytes, err, err_len);
+        st = decode_range(ds, first, n, host, err, err_len);
         if (!st)
             st = upload(ds, ds->images, first * ds->image_bytes, n * ds->image_bytes, host, "uploading the dataset",
                         err, err_len);
@@ -323,20 +350,31 @@ static graf_status open_streaming(graf_image_folder *ds, size_t max_host_bytes, 
     ds->cached = calloc(ds->count, sizeof *ds->cached);
     ds->prev = malloc(ds->count * sizeof *ds->prev);
     ds->next = malloc(ds->count * sizeof *ds->next);
-    unsigned char *scratch = malloc(ds->image_bytes);
-    if (!ds->cached || !ds->prev || !ds->next || !scratch) {
-        free(scratch);
+    const size_t chunk = chunk_images(ds);
+    unsigned char *host = malloc(chunk * ds->image_bytes);
+    if (!ds->cached || !ds->prev || !ds->next || !host) {
+        free(host);
         return graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory for the cache");
     }
     for (size_t i = 0; i < ds->count; ++i) ds->prev[i] = ds->next[i] = NO_SLOT;
     ds->head = ds->tail = NO_SLOT;
     graf_status st = GRAF_SUCCESS;
-    for (size_t i = 0; i < ds->count && !st; ++i) {
-        const unsigned char *px;
-        st = ds->cache_used < ds->cache_capacity ? cache_get(ds, i, scratch, &px, err, err_len)
-                                                 : decode(ds, i, scratch, err, err_len);
+    for (size_t first = 0; first < ds->count && !st; first += chunk) {
+        size_t n = ds->count - first < chunk ? ds->count - first : chunk;
+        st = decode_range(ds, first, n, host, err, err_len);
+        for (size_t k = 0; k < n && !st && ds->cache_used < ds->cache_capacity; ++k) {
+            unsigned char *slot = malloc(ds->image_bytes);
+            if (!slot) {
+                st = graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory for the cache");
+                break;
+            }
+            memcpy(slot, host + k * ds->image_bytes, ds->image_bytes);
+            ds->cached[first + k] = slot;
+            ++ds->cache_used;
+            lru_push_front(ds, first + k);
+        }
     }
-    free(scratch);
+    free(host);
     return st;
 }
 
@@ -423,6 +461,8 @@ static graf_status check_index(const graf_image_folder *ds, size_t index, const 
 static graf_status grow_host(void **p, size_t *capacity, size_t want, size_t unit, char *err, size_t err_len)
 {
     if (*capacity >= want) return GRAF_SUCCESS;
+    if (want > SIZE_MAX / unit)
+        return graf_io_fail(err, err_len, GRAF_ERROR_SIZE_OVERFLOW, "image_folder: a batch of %zu overflows", want);
     void *n = realloc(*p, want * unit);
     if (!n) return graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory for a batch");
     *p = n;
