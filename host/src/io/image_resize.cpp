@@ -223,16 +223,18 @@ extern "C" graf_status graf_image_read_graf(const char *path, unsigned center_cr
 }
 
 extern "C" graf_status graf_image_read_graf_many(const char *const *paths, size_t n, unsigned center_crop,
-                                                 unsigned imsize, unsigned char *rgb, char *err, size_t err_len)
+                                                 unsigned imsize, unsigned char *const *rgb, char *err,
+                                                 size_t err_len)
 {
-    if (!paths || (!rgb && n)) return fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "image_read_graf_many: NULL paths or output");
-    const size_t bytes = (size_t)imsize * imsize * 3;
+    if (n && (!paths || !rgb))
+        return fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "image_read_graf_many: NULL paths or outputs");
     std::vector<graf_status> status(n, GRAF_SUCCESS);
     std::vector<std::string> why(n);
     try {
         OIIO::parallel_for(uint64_t(0), uint64_t(n), [&](uint64_t i) {
-            status[i] = paths[i] ? read_one(paths[i], center_crop, imsize, rgb + i * bytes, why[i])
-                                 : note(why[i], GRAF_ERROR_NULL_HANDLE, "image_read_graf_many: NULL path");
+            status[i] = paths[i] && rgb[i]
+                            ? read_one(paths[i], center_crop, imsize, rgb[i], why[i])
+                            : note(why[i], GRAF_ERROR_NULL_HANDLE, "image_read_graf_many: NULL path or output");
         });
     } catch (const std::exception &e) {
         return fail(err, err_len, GRAF_ERROR_IO, std::string("image_read_graf_many: ") + one_line(e.what()));

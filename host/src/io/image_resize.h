@@ -31,11 +31,11 @@ graf_status graf_image_read_graf(const char *path, unsigned center_crop, unsigne
                                  unsigned char *rgb, char *err, size_t err_len);
 
 /* The same for n files at once, in parallel on OpenImageIO's thread pool
- * (its "threads" attribute; default: one per core): image k goes to
- * rgb + k·imsize²·3. On failure, the error of the first failing file in
- * list order (the others are not logged). */
+ * (its "threads" attribute; default: one per core): file k goes to rgb[k]
+ * (imsize²·3 bytes each). On failure, the error of the first failing file
+ * in list order (the others are not logged). */
 graf_status graf_image_read_graf_many(const char *const *paths, size_t n, unsigned center_crop, unsigned imsize,
-                                      unsigned char *rgb, char *err, size_t err_len);
+                                      unsigned char *const *rgb, char *err, size_t err_len);
 
 /* torchvision's CenterCrop offset: int(round((size - crop) / 2)), Python's
  * round (half to even). size ≥ crop. */

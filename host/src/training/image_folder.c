@@ -41,6 +41,9 @@ struct graf_image_folder {
     size_t batch_capacity;
     cl_uint *index_scratch;
     size_t index_scratch_capacity;
+    size_t *miss_index; /* a gather's distinct misses and their batch slots */
+    unsigned char **miss_out;
+    size_t miss_index_capacity, miss_out_capacity;
 };
 
 graf_image_folder_options graf_image_folder_options_default(void)
@@ -237,21 +240,40 @@ static graf_status upload(graf_image_folder *ds, cl_mem buf, size_t offset, size
     return e == CL_SUCCESS ? GRAF_SUCCESS : cl_fail(err, err_len, e, what);
 }
 
-/* Images first … first+n−1 into rgb, decoded in parallel. */
-static graf_status decode_range(graf_image_folder *ds, size_t first, size_t n, unsigned char *rgb, char *err,
-                                size_t err_len)
+/* Images idx[0..n) into out[0..n), decoded in parallel. */
+static graf_status decode_list(graf_image_folder *ds, const size_t *idx, size_t n, unsigned char *const *out,
+                               char *err, size_t err_len)
 {
-    if (ds->single_file) return decode(ds, first, rgb, err, err_len);
+    if (ds->single_file) {
+        graf_status st = GRAF_SUCCESS;
+        for (size_t k = 0; k < n && !st; ++k) st = decode(ds, idx[k], out[k], err, err_len);
+        return st;
+    }
     char **paths = calloc(n, sizeof *paths);
     graf_status st = paths ? GRAF_SUCCESS
                            : graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory");
     for (size_t k = 0; k < n && !st; ++k)
-        if (!(paths[k] = join(ds->root, ds->files[first + k])))
+        if (!(paths[k] = join(ds->root, ds->files[idx[k]])))
             st = graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory");
     if (!st)
-        st = graf_image_read_graf_many((const char *const *)paths, n, ds->center_crop, ds->imsize, rgb, err, err_len);
+        st = graf_image_read_graf_many((const char *const *)paths, n, ds->center_crop, ds->imsize, out, err, err_len);
     for (size_t k = 0; paths && k < n; ++k) free(paths[k]);
     free(paths);
+    return st;
+}
+
+/* Images first … first+n−1 into rgb (n consecutive images). */
+static graf_status decode_range(graf_image_folder *ds, size_t first, size_t n, unsigned char *rgb, char *err,
+                                size_t err_len)
+{
+    size_t *idx = malloc(n * sizeof *idx);
+    unsigned char **out = malloc(n * sizeof *out);
+    graf_status st = idx && out ? GRAF_SUCCESS
+                                : graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory");
+    for (size_t k = 0; k < n && !st; ++k) idx[k] = first + k, out[k] = rgb + k * ds->image_bytes;
+    if (!st) st = decode_list(ds, idx, n, out, err, err_len);
+    free(idx);
+    free(out);
     return st;
 }
 
@@ -303,22 +325,20 @@ static void lru_push_front(graf_image_folder *ds, size_t i)
     if (ds->tail == NO_SLOT) ds->tail = i;
 }
 
-/* Image i's pixels: from the cache (then the most recent), or decoded into
- * the cache (evicting the least recently used), or — with no cache — into
- * fallback. */
-static graf_status cache_get(graf_image_folder *ds, size_t i, unsigned char *fallback, const unsigned char **out,
-                             char *err, size_t err_len)
+/* Image i's cached pixels (it becomes the most recent), or NULL. */
+static const unsigned char *cache_touch(graf_image_folder *ds, size_t i)
 {
-    if (ds->cached[i]) {
-        lru_unlink(ds, i);
-        lru_push_front(ds, i);
-        *out = ds->cached[i];
-        return GRAF_SUCCESS;
-    }
-    if (!ds->cache_capacity) {
-        *out = fallback;
-        return decode(ds, i, fallback, err, err_len);
-    }
+    if (!ds->cached[i]) return NULL;
+    lru_unlink(ds, i);
+    lru_push_front(ds, i);
+    return ds->cached[i];
+}
+
+/* Caches a copy of image i (not cached yet), evicting the least recently
+ * used when full; nothing when there is no cache. */
+static graf_status cache_put(graf_image_folder *ds, size_t i, const unsigned char *pixels, char *err, size_t err_len)
+{
+    if (!ds->cache_capacity) return GRAF_SUCCESS;
     unsigned char *slot;
     if (ds->cache_used == ds->cache_capacity) {
         size_t victim = ds->tail;
@@ -329,16 +349,39 @@ static graf_status cache_get(graf_image_folder *ds, size_t i, unsigned char *fal
     } else if (!(slot = malloc(ds->image_bytes))) {
         return graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory for the image cache");
     }
-    graf_status st = decode(ds, i, slot, err, err_len);
-    if (st) {
-        free(slot);
-        return st;
-    }
+    memcpy(slot, pixels, ds->image_bytes);
     ds->cached[i] = slot;
     ++ds->cache_used;
     lru_push_front(ds, i);
-    *out = slot;
     return GRAF_SUCCESS;
+}
+
+/* Streaming: batch slot b ← image indices[b]. Hits are copied from the
+ * cache; the misses (each distinct image once) are decoded together, in
+ * parallel, straight into their first slot, then cached. */
+static graf_status fill_batch(graf_image_folder *ds, const uint32_t *indices, size_t B, char *err, size_t err_len)
+{
+    size_t m = 0; /* distinct misses so far: miss_index[k] → miss_out[k] (a batch slot) */
+    for (size_t b = 0; b < B; ++b) {
+        unsigned char *dst = ds->batch + b * ds->image_bytes;
+        const unsigned char *hit = cache_touch(ds, indices[b]);
+        if (hit) {
+            memcpy(dst, hit, ds->image_bytes);
+            continue;
+        }
+        size_t k = 0;
+        while (k < m && ds->miss_index[k] != indices[b]) ++k;
+        if (k == m) ds->miss_index[m] = indices[b], ds->miss_out[m++] = dst;
+    }
+    graf_status st = decode_list(ds, ds->miss_index, m, ds->miss_out, err, err_len);
+    for (size_t k = 0; k < m && !st; ++k) st = cache_put(ds, ds->miss_index[k], ds->miss_out[k], err, err_len);
+    /* Repeats of a missed image in this batch copy its first slot. */
+    for (size_t b = 0; b < B && !st; ++b) {
+        unsigned char *dst = ds->batch + b * ds->image_bytes;
+        for (size_t k = 0; k < m; ++k)
+            if (ds->miss_index[k] == indices[b] && ds->miss_out[k] != dst) memcpy(dst, ds->miss_out[k], ds->image_bytes);
+    }
+    return st;
 }
 
 /* Streaming: every file decoded once at open (so a bad file fails now, not
@@ -362,17 +405,8 @@ static graf_status open_streaming(graf_image_folder *ds, size_t max_host_bytes, 
     for (size_t first = 0; first < ds->count && !st; first += chunk) {
         size_t n = ds->count - first < chunk ? ds->count - first : chunk;
         st = decode_range(ds, first, n, host, err, err_len);
-        for (size_t k = 0; k < n && !st && ds->cache_used < ds->cache_capacity; ++k) {
-            unsigned char *slot = malloc(ds->image_bytes);
-            if (!slot) {
-                st = graf_io_fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, "image_folder: no memory for the cache");
-                break;
-            }
-            memcpy(slot, host + k * ds->image_bytes, ds->image_bytes);
-            ds->cached[first + k] = slot;
-            ++ds->cache_used;
-            lru_push_front(ds, first + k);
-        }
+        for (size_t k = 0; k < n && !st && ds->cache_used < ds->cache_capacity; ++k)
+            st = cache_put(ds, first + k, host + k * ds->image_bytes, err, err_len);
     }
     free(host);
     return st;
@@ -435,6 +469,8 @@ void graf_image_folder_release(graf_image_folder *ds)
     free(ds->next);
     free(ds->batch);
     free(ds->index_scratch);
+    free(ds->miss_index);
+    free(ds->miss_out);
     free(ds->root);
     free(ds);
 }
@@ -490,15 +526,12 @@ graf_status graf_image_folder_gather(graf_image_folder *ds, const uint32_t *indi
                            err, err_len);
     if (!st && !ds->resident) {
         st = grow_host((void **)&ds->batch, &ds->batch_capacity, B, ds->image_bytes, err, err_len);
+        if (!st) st = grow_host((void **)&ds->miss_index, &ds->miss_index_capacity, B, sizeof(size_t), err, err_len);
+        if (!st) st = grow_host((void **)&ds->miss_out, &ds->miss_out_capacity, B, sizeof(unsigned char *), err, err_len);
         if (!st)
             st = ensure_buffer(ds, &ds->images, &ds->images_capacity, B, ds->image_bytes,
                                "allocating the staging buffer", err, err_len);
-        for (size_t b = 0; b < B && !st; ++b) {
-            unsigned char *dst = ds->batch + b * ds->image_bytes;
-            const unsigned char *px;
-            st = cache_get(ds, indices[b], dst, &px, err, err_len);
-            if (!st && px != dst) memcpy(dst, px, ds->image_bytes);
-        }
+        if (!st) st = fill_batch(ds, indices, B, err, err_len);
         if (!st) st = upload(ds, ds->images, 0, B * ds->image_bytes, ds->batch, "uploading a batch", err, err_len);
     }
     if (st) return st;
@@ -530,8 +563,11 @@ graf_status graf_image_folder_read(graf_image_folder *ds, size_t index, unsigned
                                        rgb, 0, NULL, NULL);
         return e == CL_SUCCESS ? GRAF_SUCCESS : cl_fail(err, err_len, e, "reading an image back");
     }
-    const unsigned char *px;
-    st = cache_get(ds, index, rgb, &px, err, err_len);
-    if (!st && px != rgb) memcpy(rgb, px, ds->image_bytes);
-    return st;
+    const unsigned char *hit = cache_touch(ds, index);
+    if (hit) {
+        memcpy(rgb, hit, ds->image_bytes);
+        return GRAF_SUCCESS;
+    }
+    st = decode(ds, index, rgb, err, err_len);
+    return st ? st : cache_put(ds, index, rgb, err, err_len);
 }
