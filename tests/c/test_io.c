@@ -337,6 +337,53 @@ static void test_npy(void)
     unlink(path);
 }
 
+/* Issue 11: the header is read as strictly as numpy reads it. */
+static void test_npy_header_strict(void)
+{
+    char path[512], err[512];
+    path_in(path, sizeof path, "h.npy");
+    static const struct { const char *shape; int ndim; } ok[] = {
+        {"()", 0}, {"(2,)", 1}, {"(1, 2)", 2}, {"(1, 2,)", 2}, {"( 1 ,2 )", 2}, {"(0, 0)", 2}};
+    for (size_t i = 0; i < sizeof ok / sizeof *ok; ++i) {
+        char dict[128];
+        snprintf(dict, sizeof dict, "{'descr': '|u1', 'fortran_order': False, 'shape': %s, }", ok[i].shape);
+        write_npy_header(path, dict);
+        graf_npy npy;
+        graf_status st = graf_npy_load(path, &npy, err, sizeof err);
+        if (st) fprintf(stderr, "shape %s refused: %s\n", ok[i].shape, err);
+        CHECK(st == GRAF_SUCCESS && npy.tensor.ndim == ok[i].ndim);
+        if (!st) graf_npy_free(&npy);
+    }
+    static const char *const bad[] = {
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (2 3), }",
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (1,,,2), }",
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (,), }",
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (4), }",
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (2,3, }",
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (-1,), }",
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (99999999999999999999999,), }",
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (2,), 'shape': (3,)}",
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (2,), 'extra': 1}",
+        "{'descr': '|u1', 'fortran_order': Falsey, 'shape': (2,)}",
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (2,)} junk",
+        "{'descr': '|u1', 'fortran_order': False}",
+        "{'descr': '|u1' 'fortran_order': False, 'shape': (2,)}",
+        "{'descr': '<f4x', 'fortran_order': False, 'shape': (2,)}",
+        "{'descr': '|u1\n', 'fortran_order': False, 'shape': (2,)}",
+    };
+    for (size_t i = 0; i < sizeof bad / sizeof *bad; ++i) {
+        write_npy_header(path, bad[i]);
+        graf_npy npy;
+        err[0] = '\0';
+        graf_status st = graf_npy_load(path, &npy, err, sizeof err);
+        if (st != GRAF_ERROR_PARSE) fprintf(stderr, "header %s: %s\n", bad[i], graf_status_string(st));
+        CHECK(st == GRAF_ERROR_PARSE);
+        CHECK(strstr(err, "h.npy") != NULL && strchr(err, '\n') == NULL);
+        if (!st) graf_npy_free(&npy);
+    }
+    unlink(path);
+}
+
 static void test_atomic_write_leaves_no_temp(void)
 {
     char path[512], err[512];
@@ -396,6 +443,7 @@ int main(void)
     test_safetensors_forbidden();
     test_safetensors_many_tensors();
     test_npy();
+    test_npy_header_strict();
     test_atomic_write_leaves_no_temp();
     rmdir(dir);
     return check_report("test_io");

@@ -4,6 +4,7 @@
 #include "files.h"
 
 #include <ctype.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -17,19 +18,113 @@ static const struct {
 };
 #define N_DESCRS (sizeof descrs / sizeof *descrs)
 
-/* The value text after 'key': in the header dict, or NULL. */
-static const char *find_key(const char *header, const char *key)
+/* The header is a Python dict literal with exactly the keys 'descr' (a
+ * string), 'fortran_order' (True or False) and 'shape' (a tuple of
+ * non-negative ints: "()", "(5,)", "(2, 3)", optional trailing comma), then
+ * whitespace padding. Read with a small strict parser, so what numpy refuses,
+ * like "(2 3)" or "(1,,,2)", is refused here too. */
+typedef struct header_reader {
+    const char *p, *end;
+} header_reader;
+
+static void skip_blanks(header_reader *r)
 {
-    char quoted[32];
-    snprintf(quoted, sizeof quoted, "'%s'", key);
-    const char *p = strstr(header, quoted);
-    if (!p) return NULL;
-    p += strlen(quoted);
-    while (*p == ' ') ++p;
-    if (*p != ':') return NULL;
-    ++p;
-    while (*p == ' ') ++p;
-    return p;
+    while (r->p < r->end && (*r->p == ' ' || *r->p == '\t' || *r->p == '\n' || *r->p == '\r')) ++r->p;
+}
+
+static int eat(header_reader *r, char c)
+{
+    skip_blanks(r);
+    if (r->p < r->end && *r->p == c) {
+        ++r->p;
+        return 1;
+    }
+    return 0;
+}
+
+/* A quoted string without escapes into out (at most out_len - 1 bytes). */
+static int read_string(header_reader *r, char *out, size_t out_len)
+{
+    skip_blanks(r);
+    if (r->p >= r->end || (*r->p != '\'' && *r->p != '"')) return 0;
+    char quote = *r->p++;
+    size_t n = 0;
+    while (r->p < r->end && *r->p != quote) {
+        if (*r->p == '\\' || n + 1 >= out_len) return 0;
+        out[n++] = *r->p++;
+    }
+    if (r->p >= r->end) return 0;
+    ++r->p;
+    out[n] = '\0';
+    return 1;
+}
+
+static int read_word(header_reader *r, const char *word)
+{
+    skip_blanks(r);
+    size_t n = strlen(word);
+    if ((size_t)(r->end - r->p) < n || memcmp(r->p, word, n) != 0) return 0;
+    if ((size_t)(r->end - r->p) > n && (isalnum((unsigned char)r->p[n]) || r->p[n] == '_')) return 0;
+    r->p += n;
+    return 1;
+}
+
+/* "(" [int ("," int)* [","]] ")"; a single int needs its comma, as in Python. */
+static int read_shape(header_reader *r, graf_file_tensor *t)
+{
+    if (!eat(r, '(')) return 0;
+    int need_comma_if_one = 1;
+    while (!eat(r, ')')) {
+        skip_blanks(r);
+        if (r->p >= r->end || !isdigit((unsigned char)*r->p) || t->ndim == GRAF_FILE_MAX_DIMS) return 0;
+        if (*r->p == '0' && r->p + 1 < r->end && isdigit((unsigned char)r->p[1])) return 0; /* 07 */
+        size_t v = 0;
+        while (r->p < r->end && isdigit((unsigned char)*r->p)) {
+            size_t digit = (size_t)(*r->p++ - '0');
+            if (v > (SIZE_MAX - digit) / 10) return 0;
+            v = v * 10 + digit;
+        }
+        t->shape[t->ndim++] = v;
+        if (eat(r, ',')) {
+            need_comma_if_one = 0;
+            continue;
+        }
+        if (!eat(r, ')')) return 0;
+        need_comma_if_one = t->ndim == 1;
+        break;
+    }
+    return !(t->ndim == 1 && need_comma_if_one);
+}
+
+/* Fills descr, *fortran and t's shape; returns NULL or what is wrong. */
+static const char *read_header(const char *text, size_t len, char descr[16], int *fortran, graf_file_tensor *t)
+{
+    header_reader r = {text, text + len};
+    int have_descr = 0, have_fortran = 0, have_shape = 0;
+    if (!eat(&r, '{')) return "the header is not a dict";
+    while (!eat(&r, '}')) {
+        char key[32];
+        if (!read_string(&r, key, sizeof key) || !eat(&r, ':')) return "the header dict is malformed";
+        if (!strcmp(key, "descr") && !have_descr++) {
+            if (!read_string(&r, descr, 16)) return "'descr' is not a short string";
+        } else if (!strcmp(key, "fortran_order") && !have_fortran++) {
+            if (read_word(&r, "True")) *fortran = 1;
+            else if (read_word(&r, "False")) *fortran = 0;
+            else return "'fortran_order' is not True or False";
+        } else if (!strcmp(key, "shape") && !have_shape++) {
+            if (!read_shape(&r, t)) return "'shape' is not a tuple of non-negative integers";
+        } else {
+            return "the header has an unknown or repeated key (only descr, fortran_order, shape)";
+        }
+        if (!eat(&r, ',')) {
+            if (!eat(&r, '}')) return "the header dict is malformed";
+            break;
+        }
+    }
+    if (!have_descr || !have_fortran || !have_shape) return "header lacks descr, fortran_order or shape";
+    skip_blanks(&r);
+    if (r.p != r.end) return "unexpected bytes after the header dict";
+    return NULL;
 }
 
 void graf_npy_free(graf_npy *npy)
@@ -82,43 +177,30 @@ graf_status graf_npy_load(const char *path, graf_npy *out, char *err, size_t err
     memcpy(header, file + hstart, hlen);
     header[hlen] = '\0';
 
-    const char *descr = find_key(header, "descr");
-    const char *fortran = find_key(header, "fortran_order");
-    const char *shape = find_key(header, "shape");
-    if (!descr || !fortran || !shape || *descr != '\'' || *shape != '(') {
-        s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: header lacks descr, fortran_order or shape", path);
+    graf_file_tensor *t = &out->tensor;
+    char descr[16] = "";
+    int fortran = 0;
+    const char *problem = read_header(header, hlen, descr, &fortran, t);
+    if (problem) {
+        s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: %s", path, problem);
         goto fail;
     }
     size_t d = 0;
-    while (d < N_DESCRS && strncmp(descr + 1, descrs[d].descr, 3) != 0) ++d;
-    if (d == N_DESCRS || descr[4] != '\'') {
+    while (d < N_DESCRS && strcmp(descr, descrs[d].descr) != 0) ++d;
+    if (d == N_DESCRS) {
         s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE,
-                         "%s: unsupported dtype %.12s (expected '<f4', '<f8', '|u1', '<i4' or '<i8')", path, descr);
+                         "%s: unsupported dtype '%s' (expected '<f4', '<f8', '|u1', '<i4' or '<i8')", path, descr);
         goto fail;
     }
-    if (strncmp(fortran, "False", 5) != 0) {
+    if (fortran) {
         s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: Fortran-order arrays are not supported", path);
         goto fail;
     }
-    graf_file_tensor *t = &out->tensor;
     t->name = path;
     t->dtype = descrs[d].dtype;
     int ok = 1;
     size_t numel = 1;
-    const char *p = shape + 1;
-    for (;;) {
-        while (*p == ' ' || *p == ',') ++p;
-        if (*p == ')') break;
-        if (!isdigit((unsigned char)*p) || t->ndim == GRAF_FILE_MAX_DIMS) {
-            s = graf_io_fail(err, err_len, GRAF_ERROR_PARSE, "%s: bad shape in header", path);
-            goto fail;
-        }
-        char *end;
-        unsigned long long v = strtoull(p, &end, 10);
-        t->shape[t->ndim++] = (size_t)v;
-        numel = graf_io_mul(numel, (size_t)v, &ok);
-        p = end;
-    }
+    for (int i = 0; i < t->ndim; ++i) numel = graf_io_mul(numel, t->shape[i], &ok);
     size_t nbytes = graf_io_mul(numel, graf_file_dtype_size(t->dtype), &ok);
     size_t data_start = hstart + hlen;
     if (!ok || nbytes > size - data_start) {
