@@ -107,6 +107,12 @@ static void test_scene_files(void)
     expect_error("shading: lambert\nspecular: {strength: 1}\n", GRAF_ERROR_CONFIG, "scene.yaml:2", "'specular'");
     expect_error("light: {direction: [0, 0, 0]}\n", GRAF_ERROR_CONFIG, "scene.yaml:1", "'light.direction'");
     expect_error("ambient: lots\n", GRAF_ERROR_CONFIG, "scene.yaml:1", "'ambient'");
+    /* Issue 11: only the documented shapes (a list of 3), and no section twice. */
+    expect_error("light: {direction: {0: 1, x: 5}}\n", GRAF_ERROR_CONFIG, "scene.yaml:1", "'light.direction'");
+    expect_error("light: {direction: {0: 1, 1: 0, 2: 0}}\n", GRAF_ERROR_CONFIG, "scene.yaml:1", "'light.direction'");
+    expect_error("background: {0: 1, 1: 1, 2: 1, x: 0}\n", GRAF_ERROR_CONFIG, "scene.yaml:1", "'background'");
+    expect_error("meshes: {colour: 0.5}\n", GRAF_ERROR_CONFIG, "scene.yaml:1", "'meshes.colour'");
+    expect_error("graf:\n  fov: 20\ngraf:\n  views: 3\n", GRAF_ERROR_PARSE, "scene.yaml:3", "'graf' repeats line 1");
     expect_error("aubry: {distance: 0.5}\n", GRAF_ERROR_CONFIG, "scene.yaml:1", "'aubry.distance'");
     expect_error("graf: {radius: 1, object_radius: 2}\n", GRAF_ERROR_CONFIG, "scene.yaml:1", "'graf.radius'");
     expect_error("graf: {v: \"0.5,0.2\"}\n", GRAF_ERROR_CONFIG, "scene.yaml:1", "'graf.v'");

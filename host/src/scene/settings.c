@@ -147,10 +147,12 @@ static graf_status num(parse_ctx *p, const char *key, double lo, double hi, doub
     return GRAF_SUCCESS;
 }
 
-/* key.0 … key.2, all three and no more. */
+/* key.0 … key.2, all three and no more, written as a YAML list: the
+ * mapping {0: 1, 1: 2, 2: 3, x: 5} flattens to the same keys plus one. */
 static graf_status vec3(parse_ctx *p, const char *key, double lo, double hi, double out[3])
 {
     if (!has_section(p->cfg, key)) return GRAF_SUCCESS;
+    if (!graf_config_is_list(p->cfg, key)) return BAD(p, key, "needs a list of exactly 3 numbers");
     char k[64];
     for (int i = 0; i < 4; ++i) {
         snprintf(k, sizeof k, "%s.%d", key, i);
