@@ -6,6 +6,7 @@
  *   [--depth D.npy] [--acc A.npy] [--png DIR] [--chunk RAYS] [--fast-math]
  *
  * Z: float32 [B, z_dim]; P: float32 [B, 3, 4] or [B, 4, 4] camera-to-world.
+ * Z must be finite and each pose's rotation orthonormal (within 1e-3).
  * OUT: float32 [B, S, S, 3] in [0, 1]; depth and acc float32 [B, S, S].
  * Uses generator_test.* (the averaged generator) when present, else
  * generator.*; the network's shape comes from the tensors. Deterministic. */
@@ -180,6 +181,35 @@ static int write_pngs(const char *dir, const float *rgb, size_t B, size_t S)
     return 0;
 }
 
+/* Inputs that would render NaN or nonsense are refused, naming the first
+ * bad index: z must be finite; each pose's rotation finite and orthonormal
+ * (every entry of RᵀR − I within POSE_TOLERANCE), its translation finite. */
+#define POSE_TOLERANCE 1e-3
+static int check_inputs(const render_args *a, const float *z, size_t B, size_t z_dim, const float *c2w)
+{
+    for (size_t i = 0; i < B * z_dim; ++i)
+        if (!isfinite(z[i]))
+            return fail("--z: %s: z[%zu][%zu] is non-finite (%g)", a->z, i / z_dim, i % z_dim, (double)z[i]);
+    for (size_t b = 0; b < B; ++b) {
+        const float *m = c2w + b * 12; /* rows of [R | t] */
+        for (int k = 0; k < 12; ++k)
+            if (!isfinite(m[k]))
+                return fail("--poses: %s: pose %zu entry [%d][%d] is non-finite (%g)", a->poses, b, k / 4, k % 4,
+                            (double)m[k]);
+        double worst = 0;
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) {
+                double dot = 0; /* column i · column j */
+                for (int r = 0; r < 3; ++r) dot += (double)m[r * 4 + i] * (double)m[r * 4 + j];
+                worst = fmax(worst, fabs(dot - (i == j)));
+            }
+        if (!(worst <= POSE_TOLERANCE))
+            return fail("--poses: %s: pose %zu's rotation is not orthonormal (max |R^T R - I| = %.3g > %g)", a->poses,
+                        b, worst, POSE_TOLERANCE);
+    }
+    return 0;
+}
+
 /* Peak resident memory of this process in MiB. VmHWM belongs to the address
  * space exec created; getrusage's ru_maxrss survives exec and so can report
  * the parent's peak instead (e.g. a test runner's). */
@@ -253,8 +283,8 @@ int cmd_render(int argc, char **argv)
     c2w = malloc(B * 12 * sizeof *c2w);
     if (!c2w) goto done;
     for (size_t b = 0; b < B; ++b) memcpy(c2w + b * 12, (const float *)p->data + b * p->shape[1] * 4, 12 * sizeof *c2w);
-    for (size_t i = 0; i < B * 12; ++i)
-        if (!isfinite(c2w[i])) { rc = fail("--poses: %s holds a non-finite value", a.poses); goto done; }
+    if ((rc = check_inputs(&a, (const float *)z.tensor.data, B, cfg.z_dim, c2w))) goto done;
+    rc = 1;
 
     cfg.n_samples = (unsigned)a.samples;
     cfg.n_importance = (unsigned)a.importance;

@@ -3,8 +3,12 @@
  * a message with the path, never a crash (run under ASan in CI). */
 #include "check.h"
 
+#include <dirent.h>
+#include <signal.h>
 #include <stdint.h>
 #include <string.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 static char dir[] = "/tmp/graf_cl_io_XXXXXX";
@@ -434,10 +438,120 @@ static void test_images(void)
     unlink(path);
 }
 
+/* An uncompressed baseline RGB TIFF, written by hand: OpenImageIO 2.4 here
+ * records an Exif error on every TIFF it writes, so graf_image_write refuses. */
+static void write_plain_tiff(const char *path, int w, int h, const unsigned char *px)
+{
+    enum { N_TAGS = 10 };
+    size_t ifd = 8, bps = ifd + 2 + 12 * N_TAGS + 4, data = bps + 6, n = data + (size_t)w * h * 3;
+    unsigned char *b = calloc(1, n);
+    memcpy(b, "II*\0", 4);
+    b[4] = (unsigned char)ifd;
+    b[ifd] = N_TAGS;
+    static const uint16_t tags[N_TAGS] = {256, 257, 258, 259, 262, 273, 277, 278, 279, 284};
+    const uint32_t values[N_TAGS] = {(uint32_t)w, (uint32_t)h, (uint32_t)bps, 1, 2, (uint32_t)data, 3, (uint32_t)h,
+                                     (uint32_t)(w * h * 3), 1};
+    for (int i = 0; i < N_TAGS; ++i) {
+        unsigned char *e = b + ifd + 2 + 12 * i;
+        int is_long = tags[i] == 273 || tags[i] == 279 || tags[i] == 256 || tags[i] == 257 || tags[i] == 278;
+        e[0] = (unsigned char)tags[i];
+        e[1] = (unsigned char)(tags[i] >> 8);
+        e[2] = is_long ? 4 : 3;                  /* LONG or SHORT */
+        e[4] = tags[i] == 258 ? 3 : 1;           /* BitsPerSample: 3 values at bps */
+        for (int k = 0; k < 4; ++k) e[8 + k] = (unsigned char)(values[i] >> (8 * k));
+    }
+    for (int k = 0; k < 3; ++k) b[bps + 2 * k] = 8;
+    memcpy(b + data, px, (size_t)w * h * 3);
+    write_bytes(path, b, n);
+    free(b);
+}
+
+/* How many entries of the test folder start with prefix. */
+static int count_prefixed(const char *prefix)
+{
+    DIR *d = opendir(dir);
+    int n = 0;
+    for (struct dirent *e; d && (e = readdir(d));) n += strncmp(e->d_name, prefix, strlen(prefix)) == 0;
+    if (d) closedir(d);
+    return n;
+}
+
+/* Issue 11: images are checked after every read and write, and written
+ * atomically: a failed write (here a full disk, simulated by a file-size
+ * limit) is an error that leaves nothing under the final name. */
+static void test_images_checked(void)
+{
+    enum { W = 64, H = 64 };
+    static unsigned char px[W * H * 3];
+    uint32_t x = 12345;
+    for (size_t i = 0; i < sizeof px; ++i) px[i] = (unsigned char)((x = x * 1664525u + 1013904223u) >> 24);
+    char path[512], err[512];
+    static const char *const exts[] = {".png", ".bmp", ".jpg"};
+    for (int i = 0; i < 3; ++i) {
+        snprintf(path, sizeof path, "%s/fmt%s", dir, exts[i]);
+        CHECK_STATUS(graf_image_write(path, W, H, 3, px, err, sizeof err), GRAF_SUCCESS);
+        graf_image img;
+        CHECK_STATUS(graf_image_read(path, 0, &img, err, sizeof err), GRAF_SUCCESS);
+        CHECK(img.width == W && img.height == H && img.channels == 3);
+        if (i < 2) CHECK(img.pixels && memcmp(img.pixels, px, sizeof px) == 0); /* lossless ones */
+        graf_image_free(&img);
+    }
+    /* A TIFF cut short by 500 bytes is an error, not an image of zeros. */
+    snprintf(path, sizeof path, "%s/fmt.tif", dir);
+    write_plain_tiff(path, W, H, px);
+    {
+        graf_image img;
+        CHECK_STATUS(graf_image_read(path, 0, &img, err, sizeof err), GRAF_SUCCESS);
+        CHECK(img.width == W && img.height == H && img.pixels && memcmp(img.pixels, px, sizeof px) == 0);
+        graf_image_free(&img);
+    }
+    size_t n = 0;
+    unsigned char *bytes = read_bytes(path, &n);
+    CHECK(bytes && n > 1000);
+    if (bytes && n > 1000) {
+        write_bytes(path, bytes, n - 500);
+        graf_image img;
+        err[0] = '\0';
+        CHECK_STATUS(graf_image_read(path, 0, &img, err, sizeof err), GRAF_ERROR_PARSE);
+        CHECK(strstr(err, "fmt.tif") != NULL && strchr(err, '\n') == NULL);
+        graf_image_free(&img);
+    }
+    free(bytes);
+    unlink(path);
+    /* A FIFO is refused at once. */
+    snprintf(path, sizeof path, "%s/fifo.png", dir);
+    CHECK(mkfifo(path, 0600) == 0);
+    graf_image img;
+    CHECK_STATUS(graf_image_read(path, 0, &img, err, sizeof err), GRAF_ERROR_IO);
+    CHECK(strstr(err, "not a regular file") != NULL);
+    unlink(path);
+    /* "Full disk": 1,000 bytes may be written; the noise PNG needs ~12,000. */
+    snprintf(path, sizeof path, "%s/full.png", dir);
+    struct rlimit saved, small;
+    CHECK(getrlimit(RLIMIT_FSIZE, &saved) == 0);
+    small = saved;
+    small.rlim_cur = 1000;
+    void (*old_handler)(int) = signal(SIGXFSZ, SIG_IGN);
+    CHECK(setrlimit(RLIMIT_FSIZE, &small) == 0);
+    err[0] = '\0';
+    graf_status st = graf_image_write(path, W, H, 3, px, err, sizeof err);
+    setrlimit(RLIMIT_FSIZE, &saved);
+    signal(SIGXFSZ, old_handler);
+    CHECK(st == GRAF_ERROR_IO);
+    CHECK(strstr(err, "full.png") != NULL);
+    CHECK(access(path, F_OK) != 0);
+    CHECK(count_prefixed("full.png") == 0); /* no temporary either */
+    for (int i = 0; i < 3; ++i) {
+        snprintf(path, sizeof path, "%s/fmt%s", dir, exts[i]);
+        unlink(path);
+    }
+}
+
 int main(void)
 {
     if (!mkdtemp(dir)) return 1;
     test_images();
+    test_images_checked();
     test_safetensors_roundtrip();
     test_safetensors_malformed();
     test_safetensors_forbidden();

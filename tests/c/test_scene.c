@@ -5,10 +5,13 @@
  * the render/intersect/dataset entry points. */
 #include "check.h"
 
+#include <dirent.h>
 #include <math.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <unistd.h>
 
 static char dir[] = "/tmp/graf_cl_scene_XXXXXX";
@@ -504,6 +507,40 @@ static void test_dataset_errors(graf_context *ctx)
     CHECK(graf_dataset_chairs(ctx, &o, err, sizeof err) == GRAF_ERROR_IO);
 }
 
+/* Issue 11: on a full disk (a file-size limit here) the first image write
+ * fails, the dataset stops with that error, and nothing is left under an
+ * image's name (once: hundreds of zero-byte PNGs). The first run fills the
+ * context's program cache, so the limited run builds nothing. */
+static void test_dataset_full_disk(graf_context *ctx)
+{
+    char err[512] = "", out[600], images[640];
+    graf_scene_file sf = graf_scene_file_default();
+    sf.graf_views = 2;
+    snprintf(out, sizeof out, "%s/warm", dir);
+    graf_dataset_options o = {out, GRAF_LAYOUT_GRAF, 1, 32, 0, &sf, NULL, NULL, NULL};
+    CHECK_STATUS(graf_dataset_chairs(ctx, &o, err, sizeof err), GRAF_SUCCESS);
+    snprintf(out, sizeof out, "%s/full", dir);
+    struct rlimit saved, small;
+    CHECK(getrlimit(RLIMIT_FSIZE, &saved) == 0);
+    small = saved;
+    small.rlim_cur = 300; /* each 32x32 chair PNG needs more */
+    void (*old_handler)(int) = signal(SIGXFSZ, SIG_IGN);
+    CHECK(setrlimit(RLIMIT_FSIZE, &small) == 0);
+    graf_status st = graf_dataset_chairs(ctx, &o, err, sizeof err);
+    setrlimit(RLIMIT_FSIZE, &saved);
+    signal(SIGXFSZ, old_handler);
+    CHECK(st == GRAF_ERROR_IO);
+    CHECK(strstr(err, "images/0000_000.png") != NULL && strstr(err, "write failed") != NULL);
+    snprintf(images, sizeof images, "%s/images", out);
+    DIR *d = opendir(images);
+    int left = 0;
+    for (struct dirent *e; d && (e = readdir(d));) left += e->d_name[0] != '.';
+    if (d) closedir(d);
+    CHECK(left == 0); /* neither an image nor a temporary */
+    snprintf(images, sizeof images, "%s/dataset.yaml", out);
+    CHECK(access(images, F_OK) != 0);
+}
+
 int main(void)
 {
     if (!mkdtemp(dir)) {
@@ -518,6 +555,7 @@ int main(void)
     graf_context *ctx = test_context_or_skip();
     test_device(ctx);
     test_dataset_errors(ctx);
+    test_dataset_full_disk(ctx);
     graf_context_release(ctx);
     char cmd[600];
     snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);

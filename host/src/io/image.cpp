@@ -2,22 +2,41 @@
 // reading and writing 8-bit images. Exceptions never cross into C.
 #include "graf_cl/image.h"
 
+#include <memory>
+
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 
+#include <cerrno>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <string>
+#include <vector>
+
+#include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
-extern "C" graf_status graf_fail(graf_context *ctx, graf_status status, const char *fmt, ...);
+extern "C" {
+#include "files.h"
+}
 
 namespace {
 
+// OpenImageIO's messages can span lines: keep ours to one line of bounded length.
+std::string one_line(std::string why)
+{
+    while (!why.empty() && (why.back() == '\n' || why.back() == ' ')) why.pop_back();
+    for (char &c : why)
+        if ((unsigned char)c < 0x20 || c == 0x7f) c = ' ';
+    if (why.size() > 200) why = why.substr(0, 200) + "...";
+    return why.empty() ? "no reason given" : why;
+}
+
 graf_status fail(char *err, size_t err_len, graf_status status, const std::string &msg)
 {
-    if (err && err_len) std::snprintf(err, err_len, "%s", msg.c_str());
-    return graf_fail(nullptr, status, "%s", msg.c_str());
+    return graf_io_fail(err, err_len, status, "%s", one_line(msg).c_str());
 }
 
 std::string extension_of(const std::string &path)
@@ -26,6 +45,24 @@ std::string extension_of(const std::string &path)
     size_t slash = path.find_last_of('/');
     if (dot == std::string::npos || (slash != std::string::npos && dot < slash)) return "";
     return path.substr(dot);
+}
+
+// The error OpenImageIO recorded on an image (cleared), or the global one.
+// OpenImageIO 2.4 can record an error while every call returned true and
+// has_error() says false (a TIFF cut short reads "successfully"): a
+// recorded message is a failure.
+template <typename T> std::string error_of(T &image)
+{
+    std::string why = image.geterror();
+    if (why.empty()) why = OIIO::geterror();
+    return why;
+}
+template <typename T> bool recorded_error(T &image, std::string &why)
+{
+    std::string e = image.geterror();
+    if (e.empty() && !image.has_error()) return false;
+    if (why.empty()) why = e.empty() ? "unknown error" : e;
+    return true;
 }
 
 }  // namespace
@@ -42,35 +79,68 @@ extern "C" graf_status graf_image_write(const char *path, int width, int height,
                         std::to_string(channels) + " image");
     std::string ext = extension_of(p);
     if (ext.empty()) return fail(err, err_len, GRAF_ERROR_INVALID_ARGUMENT, p + ": no file extension to pick a format");
-    // Atomic: write "<path>.tmp-XXXXXX<ext>" (OpenImageIO picks the format from
-    // the extension), then rename over path.
-    std::string tmpl = p + ".tmp-XXXXXX" + ext;
-    std::string tmp = tmpl;
-    int fd = mkstemps(&tmp[0], (int)ext.size());
-    if (fd < 0) return fail(err, err_len, GRAF_ERROR_IO, p + ": cannot create a temporary file beside it");
-    close(fd);
+    // The image is encoded into memory (OpenImageIO picks the format from
+    // the extension), then written by the same atomic path as every other
+    // file: PATH.tmp-XXXXXX, checked writes, fsync, rename. A full disk is an
+    // error and never leaves a file under the final name; a temporary left by
+    // a killed run ends in .tmp-XXXXXX, not the image's extension, so image
+    // readers skip it.
+    OIIO::ImageSpec spec(width, height, channels, OIIO::TypeDesc::UINT8);
+    // Our pixels are straight (unassociated) alpha: store them as given.
+    spec.attribute("oiio:UnassociatedAlpha", 1);
+    std::vector<unsigned char> encoded;
+    std::string why;
     try {
-        auto out = OIIO::ImageOutput::create(tmp);
-        if (!out) {
-            unlink(tmp.c_str());
-            return fail(err, err_len, GRAF_ERROR_IO, p + ": no image writer for '" + ext + "'");
-        }
-        OIIO::ImageSpec spec(width, height, channels, OIIO::TypeDesc::UINT8);
-        // Our pixels are straight (unassociated) alpha: store them as given.
-        spec.attribute("oiio:UnassociatedAlpha", 1);
-        bool ok = out->open(tmp, spec) && out->write_image(OIIO::TypeDesc::UINT8, pixels) && out->close();
-        if (!ok) {
-            std::string why = out->geterror();
-            unlink(tmp.c_str());
-            return fail(err, err_len, GRAF_ERROR_IO, p + ": writing failed (" + why + ")");
+        OIIO::Filesystem::IOVecOutput memory(encoded);
+        auto out = OIIO::ImageOutput::create(p, &memory);
+        if (!out) return fail(err, err_len, GRAF_ERROR_INVALID_ARGUMENT, p + ": no image writer for '" + ext + "'");
+        if (out->supports("ioproxy")) {
+            bool ok = out->open(p, spec) && out->write_image(OIIO::TypeDesc::UINT8, pixels);
+            ok = out->close() && ok;
+            if (!ok) why = error_of(*out);
+            if (recorded_error(*out, why) || encoded.empty()) ok = false;
+            if (ok) {
+                graf_io_piece piece = {encoded.data(), encoded.size()};
+                return graf_io_write_atomic(path, &piece, 1, err, err_len);
+            }
+            why = "encoding failed: " + why;
         }
     } catch (const std::exception &e) {
-        unlink(tmp.c_str());
-        return fail(err, err_len, GRAF_ERROR_IO, p + ": writing failed (" + e.what() + ")");
+        why = e.what();
     }
-    if (std::rename(tmp.c_str(), path) != 0) {
+    // Formats that cannot encode into memory (TIFF in OpenImageIO 2.4) are
+    // written to the temporary file by name and flushed and checked here.
+    why.clear();
+    std::string tmp = p + ".tmp-XXXXXX";
+    int fd = mkstemp(&tmp[0]);
+    if (fd < 0) return fail(err, err_len, GRAF_ERROR_IO, p + ": cannot create a temporary file beside it (" + std::strerror(errno) + ")");
+    close(fd);
+    bool ok = false;
+    try {
+        auto out = OIIO::ImageOutput::create(p);
+        ok = out && out->open(tmp, spec) && out->write_image(OIIO::TypeDesc::UINT8, pixels);
+        ok = out && out->close() && ok;
+        if (!ok) why = out ? error_of(*out) : OIIO::geterror();
+        if (out && recorded_error(*out, why)) ok = false;
+    } catch (const std::exception &e) {
+        ok = false;
+        why = e.what();
+    }
+    struct stat sb;
+    if (ok && ((fd = open(tmp.c_str(), O_RDONLY | O_CLOEXEC)) < 0 || fsync(fd) != 0 || fstat(fd, &sb) != 0 ||
+               sb.st_size == 0)) {
+        ok = false;
+        why = std::string("flushing to disk failed: ") + std::strerror(errno);
+    }
+    if (fd >= 0) close(fd);
+    if (ok) chmod(tmp.c_str(), 0644); // mkstemp makes 0600; not fatal
+    if (ok && std::rename(tmp.c_str(), path) != 0) {
+        ok = false;
+        why = std::string("rename failed: ") + std::strerror(errno);
+    }
+    if (!ok) {
         unlink(tmp.c_str());
-        return fail(err, err_len, GRAF_ERROR_IO, p + ": rename failed");
+        return fail(err, err_len, GRAF_ERROR_IO, p + ": writing failed (" + why + ")");
     }
     return GRAF_SUCCESS;
 }
@@ -84,25 +154,37 @@ extern "C" graf_status graf_image_read(const char *path, int want_channels, graf
     std::string p(path);
     if (want_channels != 0 && want_channels != 1 && want_channels != 3)
         return fail(err, err_len, GRAF_ERROR_INVALID_ARGUMENT, p + ": want_channels must be 0, 1 or 3");
+    // Read the file ourselves (a FIFO or device is refused, not waited on),
+    // then decode from memory.
+    unsigned char *bytes = nullptr;
+    size_t size = 0;
+    graf_status st = graf_io_read_file(path, &bytes, &size, err, err_len);
+    if (st != GRAF_SUCCESS) return st;
+    std::unique_ptr<unsigned char, decltype(&std::free)> owned(bytes, &std::free);
     try {
         // Return alpha as stored, not premultiplied (OpenImageIO's default).
         OIIO::ImageSpec config;
         config.attribute("oiio:UnassociatedAlpha", 1);
-        auto in = OIIO::ImageInput::open(p, &config);
-        if (!in) return fail(err, err_len, GRAF_ERROR_IO, p + ": cannot read as an image (" + OIIO::geterror() + ")");
+        OIIO::Filesystem::IOMemReader memory(bytes, size);
+        auto in = OIIO::ImageInput::open(p, &config, &memory);
+        if (!in) return fail(err, err_len, GRAF_ERROR_PARSE, p + ": cannot read as an image (" + OIIO::geterror() + ")");
         const OIIO::ImageSpec &spec = in->spec();
         int w = spec.width, h = spec.height, c = spec.nchannels;
-        if (w <= 0 || h <= 0 || c <= 0 || (size_t)w * h > ((size_t)1 << 28)) {
+        if (w <= 0 || h <= 0 || c <= 0 || c > 64 || (size_t)w * h > ((size_t)1 << 28)) {
             in->close();
             return fail(err, err_len, GRAF_ERROR_PARSE, p + ": unsupported image size");
         }
         std::string buffer((size_t)w * h * c, '\0');
-        if (!in->read_image(0, 0, 0, c, OIIO::TypeDesc::UINT8, &buffer[0])) {
-            std::string why = in->geterror();
-            in->close();
-            return fail(err, err_len, GRAF_ERROR_PARSE, p + ": decoding failed (" + why + ")");
+        // A truncated file can "succeed" with the error only recorded.
+        std::string why;
+        bool ok = in->read_image(0, 0, 0, c, OIIO::TypeDesc::UINT8, &buffer[0]);
+        if (!ok) why = error_of(*in);
+        if (recorded_error(*in, why)) ok = false;
+        if (!in->close() && ok) {
+            ok = false;
+            why = error_of(*in);
         }
-        in->close();
+        if (!ok) return fail(err, err_len, GRAF_ERROR_PARSE, p + ": decoding failed (" + why + ")");
         int oc = want_channels ? want_channels : c;
         unsigned char *px = static_cast<unsigned char *>(std::malloc((size_t)w * h * oc));
         if (!px) return fail(err, err_len, GRAF_ERROR_OUT_OF_HOST_MEMORY, p);

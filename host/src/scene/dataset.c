@@ -11,6 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <yaml.h>
 
 #define AUBRY_AZIMUTHS 31
 #define AUBRY_VIEWS 62
@@ -114,8 +115,11 @@ static graf_status render_model(job *j, const graf_scene *s)
     if (!st)
         st = graf_scene_render_blocking(j->ctx, dev, &j->sf->render, j->cams, j->views, j->o->size,
                                         j->o->size, j->colour, j->mask, NULL);
-    if (st && j->err && j->err_len) /* device errors are kept by the context */
+    if (st && j->err && j->err_len) { /* device errors are kept by the context; build logs span lines */
         snprintf(j->err, j->err_len, "%s", graf_context_last_error(j->ctx));
+        for (char *c = j->err; *c; ++c)
+            if ((unsigned char)*c < 0x20) *c = ' ';
+    }
     graf_scene_device_free(dev);
     graf_bvh_free(&bvh);
     return st;
@@ -230,21 +234,85 @@ static graf_status graf_finish(job *j)
 
 /* ------------------------------------------------------------------ driver */
 
+/* libyaml's emitter writes into a growing buffer (it quotes whatever a
+ * mesh's name holds: quotes, colons, newlines). */
+typedef struct text_buffer {
+    char *data;
+    size_t used, cap;
+    int failed;
+} text_buffer;
+
+static int append_output(void *user, unsigned char *bytes, size_t size)
+{
+    text_buffer *b = user;
+    if (b->used + size + 1 > b->cap) {
+        size_t cap = b->cap ? b->cap : 4096;
+        while (cap < b->used + size + 1) cap *= 2;
+        char *d = realloc(b->data, cap);
+        if (!d) return b->failed = 1, 0;
+        b->data = d;
+        b->cap = cap;
+    }
+    memcpy(b->data + b->used, bytes, size);
+    b->used += size;
+    return 1;
+}
+
+static int emit_scalar(yaml_emitter_t *e, const char *text, int quoted)
+{
+    yaml_event_t ev;
+    return yaml_scalar_event_initialize(&ev, NULL, NULL, (yaml_char_t *)text, (int)strlen(text), 1, 1,
+                                        quoted ? YAML_DOUBLE_QUOTED_SCALAR_STYLE : YAML_ANY_SCALAR_STYLE) &&
+           yaml_emitter_emit(e, &ev);
+}
+
+static int emit_pair(yaml_emitter_t *e, const char *key, const char *value)
+{
+    return emit_scalar(e, key, 0) && emit_scalar(e, value, 0);
+}
+
 static graf_status write_index(job *j, const char *generator)
 {
-    size_t cap = 256 + j->models * 300;
-    char *text = malloc(cap), path[4352];
-    if (!text) return fail(j, GRAF_ERROR_OUT_OF_HOST_MEMORY, "out of memory");
-    size_t used = (size_t)snprintf(text, cap,
-                                   "# written by graf-cl dataset; deterministic for the seed\n"
-                                   "generator: %s\nlayout: %s\nsize: %zu\nseed: %llu\nviews_per_model: %zu\nmodels:\n",
-                                   generator, j->o->layout == GRAF_LAYOUT_AUBRY ? "aubry" : "graf",
-                                   j->o->size, (unsigned long long)j->o->seed, j->views);
-    for (size_t m = 0; m < j->models && used < cap; ++m)
-        used += (size_t)snprintf(text + used, cap - used, "  - \"%s\"\n", j->names[m]);
-    snprintf(path, sizeof path, "%s/dataset.yaml", j->o->out_dir);
-    graf_status st = write_text(j, path, text);
-    free(text);
+    yaml_emitter_t e;
+    yaml_event_t ev;
+    text_buffer out = {NULL, 0, 0, 0};
+    static const char comment[] = "# written by graf-cl dataset; deterministic for the seed\n";
+    append_output(&out, (unsigned char *)comment, sizeof comment - 1);
+    if (!yaml_emitter_initialize(&e)) return fail(j, GRAF_ERROR_OUT_OF_HOST_MEMORY, "out of memory");
+    yaml_emitter_set_output(&e, append_output, &out);
+    yaml_emitter_set_unicode(&e, 1);
+    yaml_emitter_set_width(&e, -1);
+    char size[32], seed[32], views[32];
+    snprintf(size, sizeof size, "%zu", j->o->size);
+    snprintf(seed, sizeof seed, "%llu", (unsigned long long)j->o->seed);
+    snprintf(views, sizeof views, "%zu", j->views);
+    int ok = yaml_stream_start_event_initialize(&ev, YAML_UTF8_ENCODING) && yaml_emitter_emit(&e, &ev) &&
+             yaml_document_start_event_initialize(&ev, NULL, NULL, NULL, 1) && yaml_emitter_emit(&e, &ev) &&
+             yaml_mapping_start_event_initialize(&ev, NULL, NULL, 1, YAML_BLOCK_MAPPING_STYLE) &&
+             yaml_emitter_emit(&e, &ev) && emit_pair(&e, "generator", generator) &&
+             emit_pair(&e, "layout", j->o->layout == GRAF_LAYOUT_AUBRY ? "aubry" : "graf") &&
+             emit_pair(&e, "size", size) && emit_pair(&e, "seed", seed) && emit_pair(&e, "views_per_model", views) &&
+             emit_scalar(&e, "models", 0) &&
+             yaml_sequence_start_event_initialize(&ev, NULL, NULL, 1, YAML_BLOCK_SEQUENCE_STYLE) &&
+             yaml_emitter_emit(&e, &ev);
+    for (size_t m = 0; ok && m < j->models; ++m) ok = emit_scalar(&e, j->names[m], 1);
+    ok = ok && yaml_sequence_end_event_initialize(&ev) && yaml_emitter_emit(&e, &ev) &&
+         yaml_mapping_end_event_initialize(&ev) && yaml_emitter_emit(&e, &ev) &&
+         yaml_document_end_event_initialize(&ev, 1) && yaml_emitter_emit(&e, &ev) &&
+         yaml_stream_end_event_initialize(&ev) && yaml_emitter_emit(&e, &ev) && yaml_emitter_flush(&e);
+    const char *problem = e.problem;
+    yaml_emitter_delete(&e);
+    graf_status st;
+    if (!ok || out.failed) {
+        st = fail(j, out.failed ? GRAF_ERROR_OUT_OF_HOST_MEMORY : GRAF_ERROR_IO, "%s/dataset.yaml: %s", j->o->out_dir,
+                  out.failed ? "out of memory" : problem ? problem : "YAML emitter failed");
+    } else {
+        char path[4352];
+        snprintf(path, sizeof path, "%s/dataset.yaml", j->o->out_dir);
+        graf_io_piece piece = {out.data, out.used};
+        st = graf_io_write_atomic(path, &piece, 1, j->err, j->err_len);
+    }
+    free(out.data);
     return st;
 }
 

@@ -51,9 +51,10 @@ static graf_status vertex(obj_state *o, char *rest)
         char *end;
         errno = 0;
         x[n] = strtod(tok, &end);
+        char shown[GRAF_IO_SHOWN];
         if (*end || end == tok || errno == ERANGE || !isfinite(x[n]))
             return OBJ_FAIL(o, "%s:%d: vertex coordinate '%s' is not a finite number", o->path,
-                            o->line, tok);
+                            o->line, graf_io_shown(tok, shown));
         ++n;
     }
     /* x y z, optionally w, or x y z r g b (vertex colours), optionally w */
@@ -83,11 +84,13 @@ static graf_status face_index(obj_state *o, const char *tok, size_t *out)
     char *end;
     errno = 0;
     long i = strtol(tok, &end, 10);
+    char shown[GRAF_IO_SHOWN];
     if (end == tok || errno == ERANGE || (*end && *end != '/'))
-        return OBJ_FAIL(o, "%s:%d: face vertex '%s' is not an index", o->path, o->line, tok);
+        return OBJ_FAIL(o, "%s:%d: face vertex '%s' is not an index", o->path, o->line, graf_io_shown(tok, shown));
     for (const char *q = end; *q; ++q)
         if (!((*q >= '0' && *q <= '9') || *q == '/' || *q == '-'))
-            return OBJ_FAIL(o, "%s:%d: face vertex '%s' is not an index", o->path, o->line, tok);
+            return OBJ_FAIL(o, "%s:%d: face vertex '%s' is not an index", o->path, o->line,
+                            graf_io_shown(tok, shown));
     long k = i > 0 ? i - 1 : (long)o->nv + i; /* negative: relative to the end */
     if (i == 0 || k < 0 || (size_t)k >= o->nv)
         return OBJ_FAIL(o, "%s:%d: vertex index %ld out of range (%zu vertices so far)", o->path,
