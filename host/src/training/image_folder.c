@@ -244,6 +244,7 @@ static graf_status upload(graf_image_folder *ds, cl_mem buf, size_t offset, size
 static graf_status decode_list(graf_image_folder *ds, const size_t *idx, size_t n, unsigned char *const *out,
                                char *err, size_t err_len)
 {
+    if (!n) return GRAF_SUCCESS; /* a gather with no misses */
     if (ds->single_file) {
         graf_status st = GRAF_SUCCESS;
         for (size_t k = 0; k < n && !st; ++k) st = decode(ds, idx[k], out[k], err, err_len);
