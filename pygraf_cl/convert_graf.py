@@ -15,6 +15,7 @@ import math
 import os
 import sys
 import tempfile
+import warnings
 
 MODULES = ("generator", "generator_test", "generator_fine", "generator_fine_test", "discriminator")
 OPTIMISERS = ("g_optimizer", "d_optimizer")
@@ -25,33 +26,74 @@ class ConversionError(Exception):
     pass
 
 
-def _tensors_of(prefix, state):
+def _plain_tensor(name, value, storages):
+    """A dense CPU copy safetensors can write: each tensor with storage of its
+    own (safetensors refuses two names sharing memory, so a shared or
+    overlapping one is cloned)."""
+    import torch
+    if value.layout != torch.strided:
+        raise ConversionError(f"'{name}' is a {str(value.layout).replace('torch.', '')} tensor, expected a dense one")
+    if value.is_quantized or value.is_complex():
+        raise ConversionError(f"'{name}' is a {value.dtype} tensor, which safetensors cannot store")
+    t = value.detach().cpu().contiguous()
+    key = t.untyped_storage().data_ptr()
+    if key in storages and t.numel():
+        t = t.clone()
+        key = t.untyped_storage().data_ptr()
+    storages.add(key)
+    return t
+
+
+def _check_keys(prefix, mapping):
+    for key in mapping:
+        if not isinstance(key, str):
+            raise ConversionError(f"'{prefix}' has a key {key!r} of type {type(key).__name__}, expected strings")
+
+
+def _tensors_of(prefix, state, storages):
     import torch
     if not isinstance(state, dict):
         raise ConversionError(f"'{prefix}' is a {type(state).__name__}, expected a state dict")
+    _check_keys(prefix, state)
     out = {}
     for key, value in state.items():
         if not isinstance(value, torch.Tensor):
             raise ConversionError(f"'{prefix}.{key}' is a {type(value).__name__}, expected a tensor")
-        out[f"{prefix}.{key}"] = value.detach().cpu().contiguous()
+        out[f"{prefix}.{key}"] = _plain_tensor(f"{prefix}.{key}", value, storages)
     return out
 
 
-def _optimiser(prefix, state):
+def _json(name, value):
+    try:
+        return json.dumps(value, default=str)
+    except (ValueError, TypeError, RecursionError) as e:  # e.g. a list that holds itself
+        raise ConversionError(f"'{name}' cannot be written as JSON ({e})")
+
+
+def _optimiser(prefix, state, storages):
     import torch
     if not isinstance(state, dict) or "state" not in state or "param_groups" not in state:
         raise ConversionError(f"'{prefix}' is not a torch optimiser state dict")
+    if not isinstance(state["state"], dict):
+        raise ConversionError(f"'{prefix}.state' is a {type(state['state']).__name__}, expected a dict")
+    if not isinstance(state["param_groups"], list):
+        raise ConversionError(f"'{prefix}.param_groups' is a {type(state['param_groups']).__name__}, expected a list")
     tensors, scalars = {}, {}
     for index, entry in state["state"].items():
+        if not isinstance(index, int) or isinstance(index, bool):
+            raise ConversionError(f"'{prefix}.state' has a key {index!r}, expected parameter indices")
+        if not isinstance(entry, dict):
+            raise ConversionError(f"'{prefix}.state.{index}' is a {type(entry).__name__}, expected a dict")
+        _check_keys(f"{prefix}.state.{index}", entry)
         for key, value in entry.items():
             name = f"{prefix}.state.{index}.{key}"
             if isinstance(value, torch.Tensor):
-                tensors[name] = value.detach().cpu().contiguous()
+                tensors[name] = _plain_tensor(name, value, storages)
             else:
                 scalars[name] = value
-    meta = {f"{prefix}.param_groups": json.dumps(state["param_groups"], default=str)}
+    meta = {f"{prefix}.param_groups": _json(f"{prefix}.param_groups", state["param_groups"])}
     if scalars:
-        meta[f"{prefix}.scalars"] = json.dumps(scalars, default=str)
+        meta[f"{prefix}.scalars"] = _json(f"{prefix}.scalars", scalars)
     return tensors, meta
 
 
@@ -60,7 +102,9 @@ def convert(checkpoint, out_path):
     import torch
     from safetensors.torch import save_file
     try:
-        ckpt = torch.load(checkpoint, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch's notes (e.g. on sparse tensors) would break the one-line error
+            warnings.simplefilter("ignore")
+            ckpt = torch.load(checkpoint, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise ConversionError(f"{checkpoint}: no such file")
     except Exception as e:  # torch raises many kinds for truncated/foreign files
@@ -68,17 +112,25 @@ def convert(checkpoint, out_path):
                               f"{str(e).splitlines()[0] if str(e) else 'no detail'})")
     if not isinstance(ckpt, dict):
         raise ConversionError(f"{checkpoint}: holds a {type(ckpt).__name__}, expected GRAF's checkpoint dict")
+    try:
+        _check_keys("the checkpoint", ckpt)
+    except ConversionError as e:
+        raise ConversionError(f"{checkpoint}: {e}")
     if "generator" not in ckpt:
         raise ConversionError(f"{checkpoint}: no 'generator' state dict (keys: {sorted(ckpt)[:8]})")
     tensors, meta = {}, {"format": "libgraf_cl-checkpoint-1", "source": os.path.basename(checkpoint)}
-    for module in MODULES:
-        if module in ckpt:
-            tensors.update(_tensors_of(module, ckpt[module]))
-    for opt in OPTIMISERS:
-        if opt in ckpt:
-            t, m = _optimiser(opt, ckpt[opt])
-            tensors.update(t)
-            meta.update(m)
+    storages = set()  # every tensor written gets memory of its own
+    try:
+        for module in MODULES:
+            if module in ckpt:
+                tensors.update(_tensors_of(module, ckpt[module], storages))
+        for opt in OPTIMISERS:
+            if opt in ckpt:
+                t, m = _optimiser(opt, ckpt[opt], storages)
+                tensors.update(t)
+                meta.update(m)
+    except ConversionError as e:
+        raise ConversionError(f"{checkpoint}: {e}")
     for key in SCALARS:
         if key in ckpt:
             value = ckpt[key]
@@ -89,7 +141,10 @@ def convert(checkpoint, out_path):
     fd, tmp = tempfile.mkstemp(prefix=os.path.basename(out_path) + ".tmp-", dir=folder)
     os.close(fd)
     try:
-        save_file(tensors, tmp, metadata=meta)
+        try:
+            save_file(tensors, tmp, metadata=meta)
+        except (ValueError, TypeError, RuntimeError) as e:  # e.g. a dtype safetensors has no name for
+            raise ConversionError(f"{checkpoint}: safetensors cannot write it ({_first_line(e)})")
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
         os.replace(tmp, out_path)
@@ -97,6 +152,11 @@ def convert(checkpoint, out_path):
         if os.path.exists(tmp):
             os.unlink(tmp)
     return len(tensors)
+
+
+def _first_line(e):
+    text = str(e).strip()
+    return f"{type(e).__name__}: {text.splitlines()[0][:200]}" if text else type(e).__name__
 
 
 # ------------------------------------------------------ safetensors → model.pt
@@ -238,6 +298,9 @@ def main(argv=None):
         return 2
     except OSError as e:
         print(f"convert_graf: error: {argv[1]}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except Exception as e:  # still one line and exit 2, never a traceback
+        print(f"convert_graf: error: {argv[0]}: unexpected {_first_line(e)}", file=sys.stderr)
         return 2
     print(f"convert_graf: wrote {n} tensors to {argv[1]}")
     return 0

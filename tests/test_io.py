@@ -141,3 +141,50 @@ def test_convert_graf_truncated_file(tmp_path):
                        text=True, cwd=ROOT)
     assert r.returncode == 2 and "not a readable torch checkpoint" in r.stderr
     assert not os.path.exists(dst)
+
+
+def _shared_storage(p):
+    w = torch.randn(4, 3)
+    torch.save({"generator": {"a.weight": w, "b.weight": w, "c.weight": w[1:]}}, p)
+
+
+def _self_referencing_groups(p):
+    groups = [{"lr": 1e-4, "params": [0]}]
+    groups[0]["me"] = groups
+    torch.save({"generator": {"w": torch.zeros(1)},
+                "g_optimizer": {"state": {0: {"square_avg": torch.zeros(1)}}, "param_groups": groups}}, p)
+
+
+@pytest.mark.parametrize("make,message", [
+    (lambda p: torch.save({"generator": {"w": torch.zeros(1)}, "g_optimizer": {"state": [1], "param_groups": []}}, p),
+     "'g_optimizer.state' is a list"),
+    (lambda p: torch.save({"generator": {"w": torch.zeros(1)},
+                           "g_optimizer": {"state": {0: 5}, "param_groups": []}}, p), "'g_optimizer.state.0' is a int"),
+    (lambda p: torch.save({"generator": {"w": torch.zeros(1)}, 3: 4}, p), "key 3 of type int"),
+    (lambda p: torch.save({"generator": {1: torch.zeros(1)}}, p), "'generator' has a key 1"),
+    (lambda p: torch.save({"generator": {"w": torch.zeros(3, 3).to_sparse()}}, p), "sparse_coo tensor"),
+    (_self_referencing_groups, "'g_optimizer.param_groups' cannot be written as JSON"),
+])
+def test_convert_graf_hostile_checkpoints(tmp_path, make, message):
+    """Issue 11: each of these once gave a traceback."""
+    src, dst = str(tmp_path / "model.pt"), str(tmp_path / "out.safetensors")
+    make(src)
+    r = subprocess.run([sys.executable, "-m", "pygraf_cl.convert_graf", src, dst], capture_output=True,
+                       text=True, cwd=ROOT)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "model.pt" in lines[0], r.stderr
+    assert not os.path.exists(dst) and os.listdir(tmp_path) == ["model.pt"]
+
+
+def test_convert_graf_clones_shared_tensors(tmp_path):
+    """Two names on one tensor (and a view into it) are written as copies."""
+    src, dst = str(tmp_path / "model.pt"), str(tmp_path / "out.safetensors")
+    _shared_storage(src)
+    r = subprocess.run([sys.executable, "-m", "pygraf_cl.convert_graf", src, dst], capture_output=True,
+                       text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    out, w = load_file(dst), torch.load(src)["generator"]["a.weight"].numpy()
+    np.testing.assert_array_equal(out["generator.a.weight"], w)
+    np.testing.assert_array_equal(out["generator.b.weight"], w)
+    np.testing.assert_array_equal(out["generator.c.weight"], w[1:])
