@@ -78,17 +78,22 @@ def test_patch_forward_and_backward_equal_torch(tmp_path, oracle, white):
     net, z, poses, params = _case(oracle)
     K, size, samples = 5, 16, 12
     d_rgb = oracle.randn(len(z), K * K, 3).astype(np.float32)
-    # chunk 7: chunks that do not divide an image's 25 rays, several per image
-    rgb, grads, focal = _run_probe(tmp_path, net, z, poses, params, K, size, samples, white, 7, d_rgb)
+    focal = size / 2 / math.tan(math.radians(15))  # as _run_probe passes it
 
     with gt.GradientMass(net) as mass:
         want, unstable = _torch_patches(net, z, poses, params, K, size, focal, samples, white, 8)
+        unstable = unstable.numpy()
+        # Rays on GRAF's σ_last = 0 discontinuity are masked, not the whole test: no
+        # upstream gradient through them (here and in the probe), no rgb comparison.
+        d_rgb[unstable] = 0.0
         net.zero_grad()
         want.backward(torch.from_numpy(d_rgb).double(), retain_graph=True)
-    if unstable.any():
-        pytest.skip(f"{int(unstable.sum())} rays sit on GRAF's σ_last = 0 discontinuity [seed {oracle.seed}]")
-    err = np.abs(rgb - want.detach().numpy()).max()
-    assert err <= 1e-4, f"rgb: {err:.3e} [seed {oracle.seed}]"
+    assert unstable.mean() <= 0.25, f"{int(unstable.sum())} of {unstable.size} rays unstable [seed {oracle.seed}]"
+    # chunk 7: chunks that do not divide an image's 25 rays, several per image
+    rgb, grads, _ = _run_probe(tmp_path, net, z, poses, params, K, size, samples, white, 7, d_rgb)
+    err = np.where(unstable[..., None], 0.0, np.abs(rgb - want.detach().numpy())).max()
+    assert err <= 1e-4, (f"rgb: {err:.3e} ({int(unstable.sum())} rays on the σ_last = 0 discontinuity "
+                         f"masked) [seed {oracle.seed}]")
 
     for name, p in net.named_parameters():
         _check_grad(name, grads[f"grad.{name}"], p.grad.numpy(), mass[name].numpy(), oracle.seed)
@@ -121,6 +126,7 @@ def test_full_image_forward_equals_render(tmp_path, oracle):
     full = np.load(str(tmp_path / "full.npy"))
     want = gt.render(net, torch.from_numpy(z[0]).double(), torch.from_numpy(poses[0]).double(), 6, focal, 7.5, 12.5,
                      10, 8, multires=MULTIRES)
-    if gt.last_sample_unstable(want[3]).any():
-        pytest.skip(f"ray on the σ_last = 0 discontinuity [seed {oracle.seed}]")
-    assert np.abs(full[0].reshape(6, 6, 3) - want[0].numpy()).max() <= 1e-4
+    unstable = gt.last_sample_unstable(want[3]).detach().numpy()  # rays on the σ_last = 0 discontinuity: masked
+    assert unstable.mean() <= 0.25, f"{int(unstable.sum())} of 36 rays unstable [seed {oracle.seed}]"
+    err = np.where(unstable[..., None], 0.0, np.abs(full[0].reshape(6, 6, 3) - want[0].numpy())).max()
+    assert err <= 1e-4, f"rgb: {err:.3e} ({int(unstable.sum())} unstable rays masked) [seed {oracle.seed}]"

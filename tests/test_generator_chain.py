@@ -59,13 +59,17 @@ def test_chain_equals_torch_forward_and_backward(queue, oracle, white):
     t_ro, t_rd = gt.patch_rays(size, focal, torch.from_numpy(c2w32).double(), [float(v) for v in params32[0]], K)
     want, _, _, sigma_last = gt.render_rays(net, torch.from_numpy(z32).double(), t_ro, t_rd, near, far, N, Z_APP,
                                             multires=MULTIRES, white_bkgd=white)
-    if gt.last_sample_unstable(sigma_last).any():
-        pytest.skip(f"a ray sits on GRAF's σ_last = 0 discontinuity [seed {oracle.seed}]")
-    err = np.abs(rgb.get() - want.detach().numpy()).max()
-    assert err <= 1e-4, f"rgb {err:.3e} [seed {oracle.seed}]"  # the bar for a float32 chain through an MLP
+    # Rays on GRAF's σ_last = 0 discontinuity are masked (no rgb comparison, no
+    # upstream gradient), not the whole test.
+    unstable = gt.last_sample_unstable(sigma_last.detach()).numpy()
+    assert unstable.mean() <= 0.25, f"{int(unstable.sum())} of {unstable.size} rays unstable [seed {oracle.seed}]"
+    err = np.where(unstable[:, None], 0.0, np.abs(rgb.get() - want.detach().numpy())).max()
+    # the bar for a float32 chain through an MLP
+    assert err <= 1e-4, f"rgb {err:.3e} ({int(unstable.sum())} unstable rays masked) [seed {oracle.seed}]"
 
     # --- backward through the chain ---
     d_rgb = oracle.randn(K * K, 3)
+    d_rgb[unstable] = 0.0
     d_raw = comp.composite_backward(raw.reshape(K * K, N, 4), z_vals, rd, d_rgb=_dev(queue, d_rgb), options=opts)
     grads = field.backward(d_raw.reshape(M, 4))
     net.zero_grad()
