@@ -18,6 +18,7 @@ c_tests = [
   'test_mlp',
   'test_discriminator',
   'test_image_folder',
+  'test_generator',
   'test_train_config',
 ]
 foreach name : c_tests

@@ -98,4 +98,14 @@ cl_ulong graf_tensor_elem_offset(const graf_tensor *t);
 /* Rounds n up to a multiple of m (m > 0); 0 on overflow. */
 size_t graf_round_up(size_t n, size_t m);
 
+/* 1 when two validated dense tensors share bytes of one buffer (NULL: 0):
+ * the check for an output that must not alias an input. */
+static inline int graf_tensors_overlap(const graf_tensor *a, const graf_tensor *b)
+{
+    if (!a || !b || a->buffer != b->buffer) return 0;
+    size_t na = graf_tensor_numel(a) * graf_dtype_size(a->dtype);
+    size_t nb = graf_tensor_numel(b) * graf_dtype_size(b->dtype);
+    return na && nb && a->offset < b->offset + nb && b->offset < a->offset + na;
+}
+
 #endif

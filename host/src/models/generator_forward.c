@@ -69,6 +69,11 @@ static graf_status check_batch(graf_generator *g, const graf_generator_batch *bt
     if (!bt || !bt->z || !bt->c2w) return graf_fail(ctx, GRAF_ERROR_NULL_HANDLE, "generator: batch, z and c2w are required");
     CHECK_ST(graf_tensor_validate(ctx, bt->z, "z"));
     CHECK_ST(graf_tensor_validate(ctx, bt->c2w, "c2w"));
+    /* The generator reads z and c2w as float32 (a float64 z would be misread). */
+    if (bt->z->dtype != GRAF_DTYPE_FLOAT32 || bt->c2w->dtype != GRAF_DTYPE_FLOAT32 ||
+        (bt->patch && bt->patch->dtype != GRAF_DTYPE_FLOAT32))
+        return graf_fail(ctx, GRAF_ERROR_DTYPE_MISMATCH, "generator: z, c2w and patch must be float32 (z is %s)",
+                         bt->z->dtype == GRAF_DTYPE_FLOAT32 ? "float32" : "float64");
     if (bt->z->ndim != 2 || bt->z->shape[1] != g->cfg.z_dim || !graf_tensor_is_contiguous(bt->z))
         return graf_fail(ctx, GRAF_ERROR_SHAPE_MISMATCH, "generator: z must be dense [B, %u]", g->cfg.z_dim);
     *B = bt->z->shape[0];
@@ -271,12 +276,18 @@ static graf_status chunk_importance(graf_generator *g, const graf_generator_batc
     return chunk_mlp(g, bt, c, Nt, 0);
 }
 
-static graf_status check_rgb(graf_generator *g, const graf_tensor *t, const char *name, size_t B, size_t rays)
+static graf_status check_rgb(graf_generator *g, const graf_generator_batch *bt, const graf_tensor *t,
+                             const char *name, size_t B, size_t rays)
 {
+    if (!t) return graf_fail(g->ctx, GRAF_ERROR_NULL_HANDLE, "generator: '%s' is NULL", name);
     CHECK_ST(graf_tensor_validate(g->ctx, t, name));
-    if (!graf_tensor_is_contiguous(t) || graf_tensor_numel(t) != B * rays * 3 || t->dtype != GRAF_DTYPE_FLOAT32)
+    if (t->dtype != GRAF_DTYPE_FLOAT32)
+        return graf_fail(g->ctx, GRAF_ERROR_DTYPE_MISMATCH, "generator: '%s' must be float32", name);
+    if (!graf_tensor_is_contiguous(t) || graf_tensor_numel(t) != B * rays * 3)
         return graf_fail(g->ctx, GRAF_ERROR_SHAPE_MISMATCH, "generator: '%s' must be dense float32 [%zu, %zu, 3]", name, B,
                          rays);
+    if (graf_tensors_overlap(t, bt->z) || graf_tensors_overlap(t, bt->c2w) || graf_tensors_overlap(t, bt->patch))
+        return graf_fail(g->ctx, GRAF_ERROR_INVALID_ARGUMENT, "generator: '%s' overlaps z, c2w or patch", name);
     return GRAF_SUCCESS;
 }
 
@@ -290,7 +301,7 @@ static graf_status forward_all(graf_generator *g, const graf_generator_batch *bt
                          "only (no jitter, no noise); GRAF trains with n_importance 0",
                          g->cfg.n_importance);
     size_t rays = bt->K * bt->K;
-    CHECK_ST(check_rgb(g, rgb, "rgb", B, rays));
+    CHECK_ST(check_rgb(g, bt, rgb, "rgb", B, rays));
     CHECK_ST(prepare_batch(g, bt, B));
     for (size_t b = 0; b < B; ++b)
         for (size_t r0 = 0; r0 < rays; r0 += g->cfg.chunk_rays) {
@@ -408,7 +419,7 @@ graf_status graf_generator_backward(graf_generator *g, const graf_generator_batc
                          "generator_backward: hierarchical sampling (n_importance %u) has no backward; GRAF trains with 0",
                          g->cfg.n_importance);
     size_t rays = bt->K * bt->K, W = g->cfg.width, WV = g->cfg.width_views;
-    CHECK_ST(check_rgb(g, d_rgb, "d_rgb", B, rays));
+    CHECK_ST(check_rgb(g, bt, d_rgb, "d_rgb", B, rays));
     CHECK_ST(prepare_batch(g, bt, B));
     CHECK_ST(gen_zero(g, g->d_lat0, B * W));
     CHECK_ST(gen_zero(g, g->d_lat_skip, B * W));

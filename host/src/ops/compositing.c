@@ -74,16 +74,6 @@ static graf_status check_inputs(graf_context *ctx, const char *op, const graf_bu
     return st;
 }
 
-/* 1 when two validated dense tensors share bytes of one buffer. */
-static int overlaps(const graf_tensor *a, const graf_tensor *b)
-{
-    if (!a || !b || a->buffer != b->buffer) return 0;
-    size_t na = graf_tensor_numel(a) * graf_dtype_size(a->dtype);
-    size_t nb = graf_tensor_numel(b) * graf_dtype_size(b->dtype);
-    if (!na || !nb) return 0;
-    return a->offset < b->offset + nb && b->offset < a->offset + na;
-}
-
 static graf_build_options resolve(const graf_build_options *options, graf_dtype dtype)
 {
     graf_build_options o = options ? *options : graf_build_options_default();
@@ -166,7 +156,7 @@ graf_status graf_composite_backward(graf_context *ctx, const graf_build_options 
     const char *in_names[8] = {"raw", "z_vals", "rays_d", "noise",
                                "d_rgb", "d_depth", "d_acc", "d_disp"};
     for (int i = 0; i < 8; ++i)
-        if (overlaps(d_raw, ins[i]))
+        if (graf_tensors_overlap(d_raw, ins[i]))
             return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT,
                              "%s: 'd_raw' overlaps '%s' (it is scratch between passes)", op,
                              in_names[i]);

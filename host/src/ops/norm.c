@@ -54,15 +54,6 @@ static graf_status planes_of(graf_context *ctx, const char *op, const graf_tenso
     return planes_of_named(ctx, op, x, "x", planes, hw);
 }
 
-/* 1 when two validated dense tensors share bytes of one buffer. */
-static int overlaps(const graf_tensor *a, const graf_tensor *b)
-{
-    if (a->buffer != b->buffer) return 0;
-    size_t na = graf_tensor_numel(a) * graf_dtype_size(a->dtype);
-    size_t nb = graf_tensor_numel(b) * graf_dtype_size(b->dtype);
-    return na && nb && a->offset < b->offset + nb && b->offset < a->offset + na;
-}
-
 static graf_status set_mem(graf_context *ctx, cl_kernel k, const char *name, cl_uint *i,
                            const graf_tensor *t)
 {
@@ -159,10 +150,10 @@ graf_status graf_instance_norm_second_order(graf_context *ctx, const graf_tensor
     if (accumulate != 0 && accumulate != 1)
         return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: accumulate must be 0 or 1, got %d",
                          op, accumulate);
-    if (overlaps(out, y))
+    if (graf_tensors_overlap(out, y))
         return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'out' overlaps 'y'", op);
     for (int i = 0; i < 5; ++i)
-        if (overlaps(out, ins[i]))
+        if (graf_tensors_overlap(out, ins[i]))
             return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'out' overlaps '%s'", op,
                              names[i]);
     graf_build_options o = graf_build_options_default();
