@@ -117,6 +117,7 @@ graf_cl_sources = files(
   'host/src/training/image_folder.c',
   'host/src/training/trainer.c',
   'host/src/training/trainer_state.c',
+  'host/src/training/trainer_parallel.c',
 )
 
 graf_cl_lib = both_libraries('graf_cl', graf_cl_sources, embedded_kernels_c,
@@ -144,6 +145,11 @@ pkg.generate(graf_cl_lib.get_shared_lib(),
   requires_private: ['libcjson', 'yaml-0.1', 'OpenImageIO'],
   variables: ['kernel_dir=${prefix}/' + get_option('datadir') / 'graf_cl' / 'kernels'])
 
+# MPI (docs/mpi.md) only in the command: the library's trainer takes an
+# all-reduce hook and never links MPI; without MPI graf-cl trains one process.
+mpi_dep = dependency('mpi', language: 'c', required: get_option('mpi'))
+train_parallel_c = mpi_dep.found() ? files('host/graf-cl/train_mpi.c') : files('host/graf-cl/train_nompi.c')
+
 graf_cl_exe = executable('graf-cl',
   # One line per subcommand (host/graf-cl/cmd_<name>.c).
   files(
@@ -157,8 +163,8 @@ graf_cl_exe = executable('graf-cl',
     'host/graf-cl/sample_images.c',
     'host/graf-cl/cmd_train.c',
     'host/graf-cl/cmd_sample.c',
-  ),
-  dependencies: [graf_cl_dep, cjson_dep, m_dep],
+  ) + train_parallel_c,
+  dependencies: [graf_cl_dep, cjson_dep, m_dep, mpi_dep],
   install: true)
 
 if get_option('examples')

@@ -11,6 +11,7 @@ APT_PACKAGES=(
   build-essential pkg-config meson ninja-build python3 python3-venv
   ocl-icd-opencl-dev opencl-headers ocl-icd-libopencl1 pocl-opencl-icd clinfo
   librandom123-dev libyaml-dev libcjson-dev libopenimageio-dev g++
+  libopenmpi-dev openmpi-bin   # optional: graf-cl train over MPI (meson -Dmpi=auto, docs/mpi.md)
 )
 
 missing=()

@@ -11,10 +11,18 @@
  * iteration) and the test grid every sample_every iterations. --resume
  * continues from DIR/model.safetensors. --profile drains the queue between
  * the phases of each step and logs their times ("phases" in log.jsonl). Exit: 0 done, 1 training stopped
- * on an error (the last checkpoint is intact), 2 bad arguments or input. */
+ * on an error (the last checkpoint is intact), 2 bad arguments or input.
+ *
+ * Started by mpirun (docs/mpi.md), each process trains its share of the
+ * global batch on its own OpenCL device (GRAF_CL_DEVICE may list one per
+ * local rank, comma-separated) and the gradients are summed over MPI
+ * (train_parallel.h); rank 0 alone writes checkpoints, the log and the
+ * grids (--save-all-ranks: every rank r > 0 also writes model.rank<r>.safetensors
+ * at the end, to check that the processes hold the same model). */
 #include "commands.h"
 #include "graf_cl.h"
 #include "sample_images.h"
+#include "train_parallel.h"
 
 #include <errno.h>
 #include <math.h>
@@ -35,7 +43,7 @@ typedef struct train_args {
     size_t n_sets;
     long long iterations; /* -1: no limit */
     double minutes;       /* < 0: no limit */
-    int resume, profile;
+    int resume, profile, save_all_ranks;
 } train_args;
 
 static volatile sig_atomic_t g_stop;
@@ -60,7 +68,8 @@ static int fail(int code, const char *fmt, ...)
 static int usage(void)
 {
     fprintf(stderr, "usage: graf-cl train CONFIG.yaml [--out DIR] [--data DIR] [--iterations N] [--minutes M]\n"
-                    "                     [--resume] [--trace DIR] [--set key=value]... [--profile]\n");
+                    "                     [--resume] [--trace DIR] [--set key=value]... [--profile]\n"
+                    "                     [--save-all-ranks]   (under mpirun: docs/mpi.md)\n");
     return 2;
 }
 
@@ -83,6 +92,8 @@ static int parse_args(int argc, char **argv, train_args *a)
             a->resume = 1;
         } else if (!strcmp(f, "--profile")) {
             a->profile = 1;
+        } else if (!strcmp(f, "--save-all-ranks")) {
+            a->save_all_ranks = 1;
         } else if (!strcmp(f, "--out") || !strcmp(f, "--data") || !strcmp(f, "--trace") || !strcmp(f, "--set") ||
                    !strcmp(f, "--iterations") || !strcmp(f, "--minutes")) {
             if (!has_value) return fail(2, "%s needs a value", f);
@@ -152,7 +163,8 @@ static int file_exists(const char *path)
 }
 
 /* One line of log.jsonl; the keys are docs/training.md's "Log". */
-static void log_line(FILE *log, const graf_train_stats *s, double it_per_s, double elapsed, int profile)
+static void log_line(FILE *log, const graf_train_stats *s, double it_per_s, double elapsed, int profile,
+                     const train_parallel *par)
 {
     fprintf(log,
             "{\"iteration\": %lld, \"loss_d_real\": %.9g, \"loss_d_fake\": %.9g, \"loss_r1\": %.9g, "
@@ -160,6 +172,9 @@ static void log_line(FILE *log, const graf_train_stats *s, double it_per_s, doub
             "\"noise_std_d\": %.9g, \"it_per_s\": %.6g, \"seconds\": %.3f, \"step_seconds\": %.6g",
             (long long)s->iteration, s->loss_d_real, s->loss_d_fake, s->loss_r1, s->loss_g, s->lr_g, s->lr_d,
             s->min_scale, s->noise_std_g, s->noise_std_d, it_per_s, elapsed, s->seconds);
+    if (par->active)
+        fprintf(log, ", \"ranks\": %d, \"allreduce_seconds\": %.6g, \"mpi_seconds\": %.6g", par->size,
+                s->allreduce_seconds, par->mpi_seconds);
     if (profile) {
         fprintf(log, ", \"phases\": {");
         for (int p = 0; p < GRAF_TRAIN_PHASES; ++p)
@@ -229,6 +244,25 @@ static void run_release(run_state *r)
     graf_context_release(r->ctx);
 }
 
+/* This process's OpenCL device selector: entry local_rank mod n of a
+ * comma-separated GRAF_CL_DEVICE (one device per process of a machine);
+ * NULL when it is unset (the library's default device). */
+static const char *device_selector(int local_rank, char *buf, size_t len)
+{
+    const char *list = getenv("GRAF_CL_DEVICE");
+    if (!list) return NULL;
+    size_t n = 1;
+    for (const char *c = list; *c; ++c) n += *c == ',';
+    size_t pick = (size_t)local_rank % n;
+    const char *start = list;
+    for (size_t k = 0; k < pick; ++k) start = strchr(start, ',') + 1;
+    const char *end = strchr(start, ',');
+    snprintf(buf, len, "%.*s", (int)(end ? (size_t)(end - start) : strlen(start)), start);
+    return buf;
+}
+
+static int train_loop(train_args *a, graf_train_config *cfg, train_parallel *par);
+
 int cmd_train(int argc, char **argv)
 {
     train_args a;
@@ -238,6 +272,21 @@ int cmd_train(int argc, char **argv)
     graf_train_config cfg;
     if (graf_train_config_load(a.config, a.sets, a.n_sets, &cfg, err, sizeof err)) return fail(2, "%s", err);
     if (a.data) snprintf(cfg.datadir, sizeof cfg.datadir, "%s", a.data);
+    train_parallel par;
+    if (train_parallel_start(&par, &argc, &argv, err, sizeof err)) return fail(2, "%s", err);
+    /* Any failure of one process ends them all (train_parallel_end). */
+    return train_parallel_end(&par, train_loop(&a, &cfg, &par));
+}
+
+static int train_loop(train_args *args, graf_train_config *cfgp, train_parallel *par)
+{
+    train_args a = *args;
+    graf_train_config cfg = *cfgp;
+    char err[1024] = "";
+    int rc;
+    const int lead = par->rank == 0; /* writes checkpoints, the log, grids, progress */
+    if (par->size > 1 && a.trace)
+        return fail(2, "--trace records one process's draws; run it without mpirun (the draws are the same)");
 
     char out[GRAF_TRAIN_PATH_MAX];
     int n_out = a.out ? snprintf(out, sizeof out, "%s", a.out)
@@ -251,7 +300,11 @@ int cmd_train(int argc, char **argv)
     if (a.resume && !file_exists(model)) return fail(2, "--resume: %s does not exist", model);
 
     run_state r = {0};
-    if (graf_context_create_default(NULL, &r.ctx)) return fail(2, "no OpenCL device (%s)", "graf-cl devices lists them");
+    char selector_buf[256];
+    const char *selector = device_selector(par->local_rank, selector_buf, sizeof selector_buf);
+    if (graf_context_create_default(selector, &r.ctx))
+        return fail(2, "no OpenCL device%s%s (%s)", selector ? " matches " : "", selector ? selector : "",
+                    "graf-cl devices lists them");
     graf_image_folder_options dopt = graf_image_folder_options_default();
     dopt.path = cfg.datadir;
     dopt.imsize = cfg.imsize;
@@ -263,6 +316,18 @@ int cmd_train(int argc, char **argv)
     if (graf_trainer_create(r.ctx, &cfg, r.data, &r.t, err, sizeof err)) {
         run_release(&r);
         return fail(2, "%s", err);
+    }
+    if (par->active) {
+        size_t first, local;
+        if (graf_trainer_shard_of(cfg.batch_size, par->rank, par->size, &first, &local, err, sizeof err) ||
+            graf_trainer_set_shard(r.t, first, local, err, sizeof err)) {
+            run_release(&r);
+            return fail(2, "%s", err);
+        }
+        graf_trainer_set_allreduce(r.t, train_parallel_allreduce, par);
+        if (lead)
+            fprintf(stderr, "graf-cl train: %d processes, %zu of the batch of %u images each (rank 0)\n", par->size,
+                    local, cfg.batch_size);
     }
     if (a.resume) {
         graf_safetensors *st;
@@ -279,10 +344,12 @@ int cmd_train(int argc, char **argv)
         run_release(&r);
         return fail(1, "%s", err);
     }
-    r.log = fopen(logpath, a.resume ? "a" : "w");
-    if (!r.log) {
-        run_release(&r);
-        return fail(2, "%s: cannot open for writing (%s)", logpath, strerror(errno));
+    if (lead) {
+        r.log = fopen(logpath, a.resume ? "a" : "w");
+        if (!r.log) {
+            run_release(&r);
+            return fail(2, "%s: cannot open for writing (%s)", logpath, strerror(errno));
+        }
     }
     if (a.trace && trace_state(r.t, a.trace, graf_trainer_iteration(r.t), err, sizeof err)) {
         run_release(&r);
@@ -297,16 +364,20 @@ int cmd_train(int argc, char **argv)
     double last_save = start, ema_rate = 0;
     const long long first = graf_trainer_iteration(r.t);
     rc = 0;
-    while (!g_stop) {
+    for (;;) {
         long long it = graf_trainer_iteration(r.t);
         if (a.iterations >= 0 && it >= a.iterations) break;
-        if (a.minutes >= 0 && now_seconds() - start >= a.minutes * 60.0) break;
+        int stop = g_stop || (a.minutes >= 0 && now_seconds() - start >= a.minutes * 60.0);
+        /* Every process stops at the same iteration (a signal or the clock
+         * may reach them at different moments). */
+        if (train_parallel_any(par, stop)) break;
         graf_safetensors_writer *draws = NULL;
         if (a.trace && graf_safetensors_writer_new(&draws)) {
             rc = fail(1, "out of memory");
             break;
         }
         graf_train_stats s;
+        par->mpi_seconds = 0;
         graf_status st = graf_trainer_step(r.t, draws, &s, err, sizeof err);
         if (!st && draws && (trace_draws(draws, a.trace, it + 1, err, sizeof err) ||
                              trace_state(r.t, a.trace, it + 1, err, sizeof err)))
@@ -314,16 +385,18 @@ int cmd_train(int argc, char **argv)
         graf_safetensors_writer_free(draws);
         if (st) {
             if (tty) fputc('\n', stderr);
-            if (file_exists(model)) rc = fail(1, "%s (the last checkpoint, %s, is untouched)", err, model);
+            if (par->size > 1) rc = fail(1, "rank %d: %s (the last checkpoint, if any, is untouched)", par->rank, err);
+            else if (file_exists(model)) rc = fail(1, "%s (the last checkpoint, %s, is untouched)", err, model);
             else rc = fail(1, "%s (no checkpoint was written)", err);
             break;
         }
+        if (!lead) continue;
         double rate = 1.0 / (s.seconds > 0 ? s.seconds : 1e-9);
         ema_rate = ema_rate ? 0.9 * ema_rate + 0.1 * rate : rate;
         double elapsed = now_seconds() - start;
         long long done = it + 1;
         if (cfg.print_every <= 1 || done % cfg.print_every == 0 || it == first) {
-            log_line(r.log, &s, ema_rate, elapsed, a.profile);
+            log_line(r.log, &s, ema_rate, elapsed, a.profile, par);
             double remaining = -1;
             if (a.iterations >= 0) remaining = (double)(a.iterations - done) / ema_rate;
             if (a.minutes >= 0) {
@@ -354,14 +427,18 @@ int cmd_train(int argc, char **argv)
             last_save = now_seconds();
         }
     }
-    if (tty) fputc('\n', stderr);
-    if (rc == 0) {
+    if (tty && lead) fputc('\n', stderr);
+    if (rc == 0 && lead) {
         if (graf_trainer_save(r.t, model, err, sizeof err)) rc = fail(1, "%s", err);
         else if (write_test_grid(r.ctx, r.t, &cfg, out, graf_trainer_iteration(r.t), err, sizeof err))
             rc = fail(1, "%s", err);
         else
             fprintf(stderr, "graf-cl train: %lld iterations; %s%s\n", (long long)graf_trainer_iteration(r.t), model,
                     g_stop ? " (interrupted)" : "");
+    } else if (rc == 0 && a.save_all_ranks) {
+        char mine[GRAF_TRAIN_PATH_MAX + 64];
+        snprintf(mine, sizeof mine, "%s/model.rank%d.safetensors", out, par->rank);
+        if (graf_trainer_save(r.t, mine, err, sizeof err)) rc = fail(1, "%s", err);
     }
     run_release(&r);
     return rc;

@@ -192,6 +192,9 @@ typedef struct graf_train_stats {
     /* With graf_trainer_set_profiling on: wall time of each phase (the queue
      * is drained between phases, which costs a little). Zeros otherwise. */
     double phase_seconds[GRAF_TRAIN_PHASES];
+    /* With an all-reduce hook (below): wall time of the two gradient
+     * exchanges (copy out, the hook, copy back), after the queue drained. */
+    double allreduce_seconds;
 } graf_train_stats;
 
 /* Phases of a step, for profiles (bench/bench_train.py, docs/performance-train.md). */
@@ -206,6 +209,47 @@ GRAF_API void graf_trainer_set_profiling(graf_trainer *t, int on);
  * so reload the last checkpoint to continue. */
 GRAF_API graf_status graf_trainer_step(graf_trainer *t, graf_safetensors_writer *draws,
                                        graf_train_stats *stats, char *err, size_t err_len);
+
+/* ------------------------------------------------- data parallelism */
+/* Synchronous data parallelism (docs/mpi.md): P processes each hold the
+ * same trainer (same config, same checkpoint) and each trains its share of
+ * the global batch of training.batch_size images. The library knows
+ * nothing of MPI: the caller gives a sum over the processes.
+ *
+ *     graf_trainer_set_shard(t, first, local, err, n);   // global images first … first+local−1
+ *     graf_trainer_set_allreduce(t, my_allreduce, comm);  // e.g. MPI_Allreduce(MPI_IN_PLACE, …, MPI_SUM)
+ *
+ * A process draws its images' latents, poses, patches, flips and jitter
+ * at their global indices (docs/trace.md), so together the processes draw
+ * exactly what one process draws at the same global batch. After each
+ * network's backward, every gradient of that network is copied into one
+ * host buffer, multiplied by local/global (the losses and R1 are means
+ * over the local batch: this makes the sum the global-batch mean; exact
+ * when local/global is a power of two), summed by the hook, and copied
+ * back before the gradient check and RMSprop; the four losses are summed
+ * the same way (float64) so stats hold global means. Spectral norm's u, v
+ * need no exchange: the power iteration reads only W (identical on every
+ * process after the synchronous update), never the batch. EMA and the
+ * schedules follow from identical parameters.
+ *
+ * The hook sums `count` values in place over every process (dtype float32
+ * for gradients, float64 for losses) and must give every process the same
+ * bits; it is called the same number of times, in the same order, on every
+ * process (2 gradient calls and 1 loss call per step). A non-zero return
+ * stops the step with its message. */
+typedef graf_status (*graf_trainer_allreduce_fn)(void *user, void *data, size_t count, graf_dtype dtype,
+                                                 char *err, size_t err_len);
+
+/* This process trains global images first … first + local − 1 of each
+ * batch (0 < local, first + local ≤ training.batch_size). Default: all. */
+GRAF_API graf_status graf_trainer_set_shard(graf_trainer *t, size_t first, size_t local, char *err,
+                                            size_t err_len);
+/* Even split for process `rank` of `size`: the first batch % size ranks
+ * get one image more. Error when batch < size (a rank without images). */
+GRAF_API graf_status graf_trainer_shard_of(size_t batch, int rank, int size, size_t *first, size_t *local,
+                                           char *err, size_t err_len);
+/* fn NULL: no exchange (a single process). */
+GRAF_API void graf_trainer_set_allreduce(graf_trainer *t, graf_trainer_allreduce_fn fn, void *user);
 
 /* The models (owned by the trainer): ema = 1 → generator_test. */
 GRAF_API graf_generator *graf_trainer_generator(graf_trainer *t, int ema);

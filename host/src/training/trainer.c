@@ -111,6 +111,7 @@ void graf_trainer_release(graf_trainer *t)
     graf_generator_release(t->g_ema);
     graf_discriminator_release(t->d);
     free(t->perm);
+    free(t->pack);
     free(t);
 }
 
@@ -137,7 +138,7 @@ graf_status graf_trainer_create(graf_context *ctx, const graf_train_config *cfg,
     t->cfg = *cfg;
     t->data = data;
     t->seed = cfg->seed;
-    t->B = cfg->batch_size;
+    t->B = t->B_global = cfg->batch_size; /* one process: the whole batch (graf_trainer_set_shard) */
     t->P = cfg->patch;
     t->PP = t->P * t->P;
     t->focal = graf_train_config_focal(cfg, cfg->imsize);
@@ -370,9 +371,9 @@ static graf_status real_batch(graf_trainer *t, double min_scale, trace_ctx *tc, 
 {
     const size_t B = t->B, P = t->P;
     const int64_t it = t->iteration;
-    size_t n_images = graf_image_folder_count(t->data), per_epoch = n_images / B;
+    size_t n_images = graf_image_folder_count(t->data), per_epoch = n_images / t->B_global;
     epoch_permutation(t, it / (int64_t)per_epoch);
-    const uint32_t *idx = t->perm + (size_t)(it % (int64_t)per_epoch) * B;
+    const uint32_t *idx = t->perm + (size_t)(it % (int64_t)per_epoch) * t->B_global + t->b0;
 
     graf_image_folder_view v;
     graf_status st = graf_image_folder_gather(t->data, idx, B, &v, err, err_len);
@@ -380,9 +381,9 @@ static graf_status real_batch(graf_trainer *t, double min_scale, trace_ctx *tc, 
 
     graf_tensor flip_u = t1(t->real_u, B), pu = t2(t->real_patch_u, B, 3), pp = t2(t->real_patch, B, 3);
     TRY_OP(t, err, err_len, "real flips", graf_rng_uniform(t->ctx, t->seed, TRAIN_STREAM_REAL_FLIP,
-                                                           draw_counter(it, 1, 0), &flip_u, NULL));
+                                                           draw_counter(it, 1, t->b0), &flip_u, NULL));
     TRY_OP(t, err, err_len, "real patch draws", graf_rng_uniform(t->ctx, t->seed, TRAIN_STREAM_REAL_PATCH,
-                                                                 draw_counter(it, 3, 0), &pu, NULL));
+                                                                 draw_counter(it, 3, t->b0), &pu, NULL));
     TRY_OP(t, err, err_len, "real patches",
            graf_patch_params(t->ctx, min_scale, t->cfg.max_scale, &pu, &pp, NULL));
 
@@ -435,7 +436,7 @@ static graf_status d_flip(graf_trainer *t, uint32_t stream, cl_mem u, const graf
     if (t->cfg.hflip) {
         *storage = t1(u, t->B);
         TRY_OP(t, err, err_len, "D flip draws",
-               graf_rng_uniform(t->ctx, t->seed, stream, draw_counter(t->iteration, 1, 0), storage, NULL));
+               graf_rng_uniform(t->ctx, t->seed, stream, draw_counter(t->iteration, 1, t->b0), storage, NULL));
         *out = storage;
     }
     if (!tc) return GRAF_SUCCESS;
@@ -458,12 +459,12 @@ static graf_status fake_batch(graf_trainer *t, int phase, double min_scale, doub
     graf_tensor z = t2(pb->z, B, Z), pu = t2(pb->pose_u, B, 3), c2w = t3(pb->c2w, B, 3, 4);
     graf_tensor qu = t2(pb->patch_u, B, 3), patch = t2(pb->patch, B, 3);
     TRY_OP(t, err, err_len, "latent draws",
-           graf_rng_normal(t->ctx, t->seed, base + TRAIN_DRAW_Z, draw_counter(it, Z, 0), &z, NULL));
+           graf_rng_normal(t->ctx, t->seed, base + TRAIN_DRAW_Z, draw_counter(it, Z, t->b0), &z, NULL));
     TRY_OP(t, err, err_len, "pose draws",
-           graf_poses_sample(t->ctx, t->seed, base + TRAIN_DRAW_POSES, draw_counter(it, 3, 0), &t->cfg.poses, &pu,
+           graf_poses_sample(t->ctx, t->seed, base + TRAIN_DRAW_POSES, draw_counter(it, 3, t->b0), &t->cfg.poses, &pu,
                              &c2w, NULL));
     TRY_OP(t, err, err_len, "patch draws",
-           graf_rng_uniform(t->ctx, t->seed, base + TRAIN_DRAW_PATCH, draw_counter(it, 3, 0), &qu, NULL));
+           graf_rng_uniform(t->ctx, t->seed, base + TRAIN_DRAW_PATCH, draw_counter(it, 3, t->b0), &qu, NULL));
     TRY_OP(t, err, err_len, "fake patches", graf_patch_params(t->ctx, min_scale, t->cfg.max_scale, &qu, &patch, NULL));
 
     memset(bt, 0, sizeof *bt);
@@ -474,7 +475,8 @@ static graf_status fake_batch(graf_trainer *t, int phase, double min_scale, doub
     bt->perturb = t->cfg.perturb > 0;
     bt->noise_std = noise_std;
     bt->seed = t->seed;
-    bt->counter = (uint64_t)(2 * it + phase) << 40;
+    /* the generator draws image b at counter + b·P²·N: start at global image b0 */
+    bt->counter = ((uint64_t)(2 * it + phase) << 40) + (uint64_t)t->b0 * t->PP * t->cfg.generator.n_samples;
     graf_generator_batch run = *bt;
     run.z = &z;
     run.c2w = &c2w;
@@ -649,6 +651,7 @@ graf_status graf_trainer_step(graf_trainer *t, graf_safetensors_writer *draws, g
     TRY(check_loss(t, "the D loss on fakes", s.loss_d_fake, err, err_len));
     TRY_OP(t, err, err_len, "D fake backward", graf_discriminator_backward(t->d, &d_logits, NULL));
     phase_end(t, &s, GRAF_TRAIN_PHASE_D_FAKE, &mark);
+    TRY(train_allreduce_gradients(t, 0, &s.allreduce_seconds, err, err_len));
     TRY(check_gradients(t, 0, err, err_len));
     TRY(rmsprop(t, 0, s.lr_d, err, err_len));
     phase_end(t, &s, GRAF_TRAIN_PHASE_D_UPDATE, &mark);
@@ -676,6 +679,8 @@ graf_status graf_trainer_step(graf_trainer *t, graf_safetensors_writer *draws, g
         TRY_OP(t, err, err_len, "G backward", graf_generator_backward(t->g, &run, &d_rgb));
     }
     phase_end(t, &s, GRAF_TRAIN_PHASE_G_BACKWARD, &mark);
+    TRY(train_allreduce_gradients(t, 1, &s.allreduce_seconds, err, err_len));
+    TRY(train_allreduce_losses(t, &s, err, err_len));
     TRY(check_gradients(t, 1, err, err_len));
     TRY(rmsprop(t, 1, s.lr_g, err, err_len));
     TRY_OP(t, err, err_len, "G sync", graf_generator_sync(t->g));

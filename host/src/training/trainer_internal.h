@@ -42,7 +42,15 @@ struct graf_trainer {
     int64_t iteration;     /* completed iterations */
     uint64_t seed;
 
-    size_t B, P, PP;       /* batch, patch side, rays per patch */
+    size_t B, P, PP;       /* batch (this process's share), patch side, rays per patch */
+    /* Data parallelism (trainer_parallel.c, docs/mpi.md): this process
+     * trains global images b0 … b0 + B − 1 of the batch of B_global
+     * (= training.batch_size); allreduce sums across the processes. */
+    size_t b0, B_global;
+    graf_trainer_allreduce_fn allreduce;
+    void *allreduce_user;
+    float *pack;           /* host buffer of the fused gradient, pack_elems floats */
+    size_t pack_elems;
     double focal;          /* pixels at data.imsize */
 
     /* host epoch permutation (recomputed when the epoch changes) */
@@ -70,5 +78,14 @@ graf_status train_write(graf_trainer *t, cl_mem buf, size_t count, const float *
 graf_status train_optimisers_create(graf_trainer *t, char *err, size_t err_len);
 void train_optimisers_release(graf_trainer *t);
 graf_status train_schedules_init(graf_trainer *t, char *err, size_t err_len);
+
+/* Data parallelism (trainer_parallel.c). Without an all-reduce hook both
+ * return at once, so a single process computes exactly what it did before. */
+/* Sums the network's gradients over the processes (one fused buffer),
+ * scaled so they are the global batch's mean gradient; generator 0: D, 1: G.
+ * *seconds += the time it took (the queue drained first). */
+graf_status train_allreduce_gradients(graf_trainer *t, int generator, double *seconds, char *err, size_t err_len);
+/* The step's four losses as global-batch means. */
+graf_status train_allreduce_losses(graf_trainer *t, graf_train_stats *s, char *err, size_t err_len);
 
 #endif
