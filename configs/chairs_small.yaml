@@ -1,5 +1,5 @@
 # The README's main job: GRAF on the built-in chairs, small enough for a CPU.
-#   graf-cl dataset chairs --layout graf --models 64 --size 64 --out data/chairs_graf
+#   graf-cl dataset chairs --layout graf --models 32 --size 32 --seed 1 --out data/chairs_graf
 #   graf-cl train configs/chairs_small.yaml --minutes 15
 # Merged over GRAF's configs/default.yaml like GRAF's own files: a key not
 # named here keeps GRAF's value (docs/training.md lists them all).
@@ -22,7 +22,8 @@ data:
   far: 12
 nerf:
   netdepth: 4                  # 4 layers (no skip: GRAF's skip is after layer 4) …
-  netwidth: 128                # … of 128 (colour branch 64): ~1/8 of GRAF's 8×256 per point
+  netwidth: 64                 # … of 64 (colour branch 32): ~1/30 of GRAF's 8×256 per point, so that 15
+                               # minutes on 2 cores are ~1000 iterations (128 wide: ~3× slower per iteration)
   multires: 6                  # frequencies 1 … 32 per unit: enough for 32² (a pixel is 0.17 units at the chair)
   multires_views: 4            # GRAF's; the light is fixed to the camera, so shading depends on the view
   N_samples: 24                # 0.17 units apart over depths 8 … 12, about one pixel's footprint
@@ -30,14 +31,14 @@ nerf:
   raw_noise_std: 1.            # GRAF's density noise, decreasing to 0 over 5000 iterations
   decrease_noise: True
 z_dist:
-  dim: 128                     # 64 shape + 64 appearance (GRAF: 128 + 128); the chairs are all one grey
-  dim_appearance: 64
+  dim: 64                      # 32 shape + 32 appearance (GRAF: 128 + 128): 32 chair models, a few colours
+  dim_appearance: 32
 ray_sampler:
   N_samples: 256               # 16² patches (GRAF: 32²): a quarter of GRAF's rays per image
   min_scale: 0.5               # scale 0.5 samples the 32² image at its own resolution
   max_scale: 1.
-  scale_anneal: 0.25           # GRAF's staircase, faster: scales in [0.9, 1] (near-whole images) for the first
-                               # 1000 iterations, then [0.5, 1] (max(0.5, e^(-3·0.25)) = 0.5)
+  scale_anneal: 0              # no annealing: [0.5, 1] from the start — whole images (the silhouette) and
+                               # full-resolution parts from the first iteration of a short run
 discriminator:
   ndf: 32                      # libgraf_cl's 16² D (GRAF's 32² one without its first stage): 3 → 128 → 256 → 1,
   hflip: False                 # 0.53 M weights, in proportion to the small generator
