@@ -28,8 +28,13 @@ OUT="${GRAF_CL_OUT:-out/main}"
 mkdir -p "$OUT"
 "$G" devices
 
-echo "main: 1/4 the shipped model (models/chairs_small) → $OUT/shipped"
-"$G" sample models/chairs_small/model.safetensors --grid --rotate --size 64 --out "$OUT/shipped"
+SHIPPED=models/chairs_small/model.safetensors
+if [ -f "$SHIPPED" ]; then
+  echo "main: 1/4 the shipped model ($SHIPPED) → $OUT/shipped"
+  "$G" sample "$SHIPPED" --grid --rotate --size 64 --out "$OUT/shipped"
+else
+  echo "main: 1/4 no shipped model at $SHIPPED (skipped)"
+fi
 
 echo "main: 2/4 the built-in chairs in GRAF's layout → data/chairs_graf"
 [ -d data/chairs_graf/images ] ||
