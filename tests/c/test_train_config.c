@@ -159,11 +159,11 @@ static void test_chairs_files(void)
 {
     graf_train_config s = load("configs/chairs_small.yaml");
     CHECK(s.imsize == 32 && s.patch == 16 && s.discriminator.imsize == 16 && s.batch_size == 8);
-    CHECK(s.generator.depth == 4 && s.generator.width == 128 && s.generator.width_views == 64 && s.generator.skip == -1);
-    CHECK(s.generator.z_dim == 128 && s.generator.dim_appearance == 64 && s.generator.n_samples == 24);
+    CHECK(s.generator.depth == 4 && s.generator.width == 64 && s.generator.width_views == 32 && s.generator.skip == -1);
+    CHECK(s.generator.z_dim == 64 && s.generator.dim_appearance == 32 && s.generator.n_samples == 24);
     CHECK(s.generator.white_background == 1 && s.fov == 30 && s.poses.rmin == 10 && s.poses.rmax == 10);
     CHECK(s.poses.vmin == 0.25 && s.poses.vmax == 0.45642 && s.generator.near == 8 && s.generator.far == 12);
-    CHECK(s.min_scale == 0.5 && s.max_scale == 1 && s.scale_anneal == 0.25 && s.discriminator.ndf == 32);
+    CHECK(s.min_scale == 0.5 && s.max_scale == 1 && s.scale_anneal == 0 && s.discriminator.ndf == 32);
     CHECK(s.center_crop == 0 && s.random_flip == 0);
 
     graf_train_config t = load("configs/chairs_tiny.yaml");
