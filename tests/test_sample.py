@@ -1,6 +1,6 @@
 """`graf-cl sample`: GRAF's test grid and the rotation/elevation GIFs of a
 generator checkpoint (fresh random weights each run, GRAF's NeRF from
-tests/graf_torch.py at configs/chairs_tiny.yaml's size). Every cell of the
+tests/graf_torch.py at a chairs_tiny-like size). Every cell of the
 grid is the render of its own latent code and pose (checked against
 `graf-cl render`), the codes are the documented RNG draws, the sweep frames
 are GRAF's get_render_poses views, and bad flags and files give one-line
@@ -19,16 +19,33 @@ import graf_torch as gt
 from oracle import build_path
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TINY = os.path.join(ROOT, "configs", "chairs_tiny.yaml")
-# chairs_tiny.yaml: 2 layers of 32, PE 4/2, z 8 + 8, fov 30, radius 9.5–10.5,
+# A chairs_tiny-like config of the test's own (so edits to configs/ leave it
+# alone): 2 layers of 32, PE 4/2, z 8 + 8, fov 30, radius 9.5–10.5,
 # v 0.25–0.45642, near/far 7.5/12.5, 8 samples, white background, batch 2.
 TINY_NET = dict(depth=2, width=32, input_ch=3 + 6 * 4 + 8, input_ch_views=3 + 6 * 2 + 8)
-# The same keys as a training run's metadata 'config' (graf_train_config_to_json).
+# As a training run's metadata 'config' (graf_train_config_to_json), and as YAML below.
 TINY_JSON = {"data.imsize": "32", "data.fov": "30", "data.radius": "9.5,10.5", "data.umin": "0", "data.umax": "1",
              "data.vmin": "0.25", "data.vmax": "0.45642", "data.near": "7.5", "data.far": "12.5",
              "data.white_bkgd": "true", "nerf.netdepth": "2", "nerf.netwidth": "32", "nerf.multires": "4",
              "nerf.multires_views": "2", "nerf.N_samples": "8", "z_dist.dim": "16", "z_dist.dim_appearance": "8",
              "training.batch_size": "2", "training.seed": "0"}
+
+
+def _yaml(keys):
+    sections = {}
+    for key, value in keys.items():
+        section, name = key.split(".")
+        sections.setdefault(section, []).append(f"  {name}: {value}")
+    return "".join(f"{section}:\n" + "\n".join(rows) + "\n" for section, rows in sections.items())
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """The path of TINY_JSON as a YAML config file."""
+    path = tmp_path_factory.mktemp("config") / "tiny.yaml"
+    path.write_text(_yaml(TINY_JSON))
+    return str(path)
+
 PAD = 2  # sample_images.h: SAMPLE_GRID_PAD
 SWEEP_CODES = 4  # SAMPLE_SWEEP_CODES
 
@@ -76,11 +93,11 @@ def _gif_frames(path):
     return np.stack(frames), im.info.get("duration")
 
 
-def _render(tmp, ckpt, z, poses, size):
+def _render(tmp, config, ckpt, z, poses, size):
     zp, pp, out = str(tmp / "rz.npy"), str(tmp / "rp.npy"), str(tmp / "rgb.npy")
     np.save(zp, np.ascontiguousarray(z, np.float32))
     np.save(pp, np.ascontiguousarray(poses, np.float32))
-    _run("render", "--checkpoint", ckpt, "--config", TINY, "--z", zp, "--poses", pp, "--size", str(size),
+    _run("render", "--checkpoint", ckpt, "--config", config, "--z", zp, "--poses", pp, "--size", str(size),
          "--out", out)
     return np.load(out)
 
@@ -89,10 +106,10 @@ def _bytes(rgb):
     return np.rint(np.clip(rgb, 0, 1) * 255).astype(np.uint8)
 
 
-def test_writes_every_file_at_the_asked_size(tmp_path):
+def test_writes_every_file_at_the_asked_size(tmp_path, tiny):
     ckpt = _checkpoint(str(tmp_path / "g.safetensors"), _seed())
     out, S, F = tmp_path / "out", 12, 3
-    r = _run("sample", ckpt, "--config", TINY, "--size", str(S), "--frames", str(F), "--out", str(out / "deep"))
+    r = _run("sample", ckpt, "--config", tiny, "--size", str(S), "--frames", str(F), "--out", str(out / "deep"))
     out = out / "deep"  # folders are created
     shapes, apps = 2, 4  # training.batch_size × n_test_samples_with_same_shape_code
     for name in ("grid_rgb.png", "grid_depth.png"):
@@ -107,13 +124,13 @@ def test_writes_every_file_at_the_asked_size(tmp_path):
     assert not [n for n in os.listdir(out) if ".tmp-" in n]
 
 
-def test_grid_cells_are_the_renders_of_their_codes(tmp_path, queue):
+def test_grid_cells_are_the_renders_of_their_codes(tmp_path, queue, tiny):
     from pygraf_cl.poses import poses_sample
     from pygraf_cl.rng import rng_normal
     seed, S = _seed() % 1000, 10
     # generator.* holds other weights: the EMA copy generator_test.* is the one drawn
     ckpt = _checkpoint(str(tmp_path / "g.safetensors"), _seed(), extra_prefix="generator")
-    _run("sample", ckpt, "--config", TINY, "--size", str(S), "--grid", "--seed", str(seed), "--out", str(tmp_path))
+    _run("sample", ckpt, "--config", tiny, "--size", str(S), "--grid", "--seed", str(seed), "--out", str(tmp_path))
     assert not os.path.exists(tmp_path / "rotate_rgb.gif")  # --grid alone
     z, poses = np.load(tmp_path / "grid_z.npy"), np.load(tmp_path / "grid_poses.npy")
     shapes, apps = 2, 4
@@ -128,7 +145,7 @@ def test_grid_cells_are_the_renders_of_their_codes(tmp_path, queue):
             np.testing.assert_array_equal(z[s * apps + a, 8:], app_rows[a, 8:])
             np.testing.assert_array_equal(poses[s * apps + a], want_poses[s])
     grid = _png(tmp_path / "grid_rgb.png")
-    want = _bytes(_render(tmp_path, ckpt, z, poses, S))  # [8, S, S, 3], one image at a time
+    want = _bytes(_render(tmp_path, tiny, ckpt, z, poses, S))  # [8, S, S, 3], one image at a time
     assert len(np.unique(want.reshape(-1, 3), axis=0)) > 100  # the cells show something
     for s in range(shapes):
         for a in range(apps):
@@ -139,7 +156,7 @@ def test_grid_cells_are_the_renders_of_their_codes(tmp_path, queue):
     assert depth.shape == grid.shape and (depth[:PAD] == 0).all()
 
 
-def test_sweeps_are_grafs_render_poses(tmp_path):
+def test_sweeps_are_grafs_render_poses(tmp_path, tiny):
     """Frame f of rotate: azimuth 360·f/F (at least 0.1°) at the mean polar
     angle; of elevate: polar angles over [60°, 85°) at the mean azimuth 180°;
     radius the largest, codes = grid cells (c, 0). GIFs keep 256 colours per
@@ -148,7 +165,7 @@ def test_sweeps_are_grafs_render_poses(tmp_path):
     palette's rounding: 1.3–4.9 measured over runs at these 400-pixel frames)."""
     ckpt = _checkpoint(str(tmp_path / "g.safetensors"), _seed())
     S, F = 10, 3
-    _run("sample", ckpt, "--config", TINY, "--size", str(S), "--frames", str(F), "--rotate", "--elevate", "--grid",
+    _run("sample", ckpt, "--config", tiny, "--size", str(S), "--frames", str(F), "--rotate", "--elevate", "--grid",
          "--out", str(tmp_path))
     z = np.load(tmp_path / "grid_z.npy")[::4][:2]  # cells (0, 0), (1, 0) of the 2-shape grid ...
     polar = lambda v: np.degrees(np.arccos(1 - 2 * v))
@@ -158,7 +175,7 @@ def test_sweeps_are_grafs_render_poses(tmp_path):
         frames, _ = _gif_frames(tmp_path / f"{name}_rgb.gif")
         poses = np.stack([gt.pose_from_angles(az, po, 10.5).numpy() for az, po in angles]).astype(np.float32)
         for c in range(2):  # ... are the sweep's first two codes
-            want = _render(tmp_path, ckpt, np.repeat(z[c:c + 1], F, 0), poses, S).astype(np.float64) * 255
+            want = _render(tmp_path, tiny, ckpt, np.repeat(z[c:c + 1], F, 0), poses, S).astype(np.float64) * 255
             got = frames[:, :, c * S:(c + 1) * S].astype(np.float64)
             # err[f, g]: mean 8-bit error of frame f against the render of pose g
             err = np.abs(got[:, None] - want[None]).mean(axis=(2, 3, 4))
@@ -166,11 +183,11 @@ def test_sweeps_are_grafs_render_poses(tmp_path):
             assert np.diag(err).max() < 8, (name, c, err)  # within the per-frame palette's rounding
 
 
-def test_config_from_checkpoint_metadata_equals_config_file(tmp_path):
+def test_config_from_checkpoint_metadata_equals_config_file(tmp_path, tiny):
     seed = _seed()
     a = _checkpoint(str(tmp_path / "a.safetensors"), seed)
     b = _checkpoint(str(tmp_path / "b.safetensors"), seed, metadata={"config": json.dumps(TINY_JSON)})
-    _run("sample", a, "--config", TINY, "--size", "8", "--grid", "--out", str(tmp_path / "a"))
+    _run("sample", a, "--config", tiny, "--size", "8", "--grid", "--out", str(tmp_path / "a"))
     _run("sample", b, "--size", "8", "--grid", "--out", str(tmp_path / "b"))
     for name in ("grid_rgb.png", "grid_depth.png"):
         np.testing.assert_array_equal(_png(tmp_path / "a" / name), _png(tmp_path / "b" / name), err_msg=name)
@@ -198,7 +215,7 @@ def _one_line(r, *needles):
         assert n in err, (n, err)
 
 
-def test_bad_flags_and_files_are_named(tmp_path):
+def test_bad_flags_and_files_are_named(tmp_path, tiny):
     ckpt = _checkpoint(str(tmp_path / "g.safetensors"), _seed())
     out = str(tmp_path / "out")
     _one_line(_run("sample", check=False), "no checkpoint")
@@ -217,7 +234,7 @@ def test_bad_flags_and_files_are_named(tmp_path):
     _one_line(_run("sample", ckpt, "--config", os.path.join(ROOT, "configs", "graf", "carla.yaml"), "--out", out,
                    check=False), "g.safetensors", "multires 10", "carla.yaml")
     deeper = tmp_path / "deeper.yaml"  # ... and its shape
-    deeper.write_text(f"inherit_from: {TINY}\nnerf:\n  netdepth: 3\n")
+    deeper.write_text(f"inherit_from: {tiny}\nnerf:\n  netdepth: 3\n")
     _one_line(_run("sample", ckpt, "--config", str(deeper), "--out", out, check=False), "deeper.yaml",
               "nerf.netdepth 3", "g.safetensors", "2 layers of 32")
     junk = tmp_path / "junk.safetensors"
@@ -232,5 +249,5 @@ def test_bad_flags_and_files_are_named(tmp_path):
     _one_line(_run("sample", str(no_gen), check=False), "generator")
     a_file = tmp_path / "file"
     a_file.write_text("x")
-    _one_line(_run("sample", ckpt, "--config", TINY, "--out", str(a_file), check=False), "--out", "file")
+    _one_line(_run("sample", ckpt, "--config", tiny, "--out", str(a_file), check=False), "--out", "file")
     assert not os.path.exists(out)
