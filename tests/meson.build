@@ -20,6 +20,7 @@ c_tests = [
   'test_image_folder',
   'test_generator',
   'test_train_config',
+  'test_image_anim',
 ]
 foreach name : c_tests
   exe = executable(name, files('c' / name + '.c'),
