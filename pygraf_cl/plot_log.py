@@ -4,7 +4,7 @@
 
 One JSON object per line (docs/training.md, "Log"): iteration, loss_d_real,
 loss_d_fake, loss_r1, loss_g, lr_g, lr_d, min_scale, noise_std, it_per_s,
-seconds. Draws four panels against the iteration: D's and G's losses (with a
+seconds (other keys are ignored). Draws four panels against the iteration: D's and G's losses (with a
 running mean once there are many points), the R1 term, the learning rates,
 and the patch scale and density-noise schedules. Keys a log lacks are left
 out; a line that is not a JSON object, or a log without iterations, gives a

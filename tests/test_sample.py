@@ -111,7 +111,7 @@ def test_writes_every_file_at_the_asked_size(tmp_path, tiny):
     out, S, F = tmp_path / "out", 12, 3
     r = _run("sample", ckpt, "--config", tiny, "--size", str(S), "--frames", str(F), "--out", str(out / "deep"))
     out = out / "deep"  # folders are created
-    shapes, apps = 2, 4  # training.batch_size × n_test_samples_with_same_shape_code
+    shapes, apps = 8, 4  # SAMPLE_GRID_SHAPES × n_test_samples_with_same_shape_code
     for name in ("grid_rgb.png", "grid_depth.png"):
         assert _png(out / name).shape == (PAD + shapes * (S + PAD), PAD + apps * (S + PAD), 3), name
     for name in ("rotate_rgb.gif", "rotate_depth.gif", "elevate_rgb.gif", "elevate_depth.gif"):
@@ -133,7 +133,7 @@ def test_grid_cells_are_the_renders_of_their_codes(tmp_path, queue, tiny):
     _run("sample", ckpt, "--config", tiny, "--size", str(S), "--grid", "--seed", str(seed), "--out", str(tmp_path))
     assert not os.path.exists(tmp_path / "rotate_rgb.gif")  # --grid alone
     z, poses = np.load(tmp_path / "grid_z.npy"), np.load(tmp_path / "grid_poses.npy")
-    shapes, apps = 2, 4
+    shapes, apps = 8, 4
     # The documented draws: shape rows from stream 40, appearance rows from 41, poses from 42.
     shape_rows = rng_normal(seed, 40, 0, queue=queue, shape=(shapes, 16)).get()
     app_rows = rng_normal(seed, 41, 0, queue=queue, shape=(apps, 16)).get()
@@ -145,7 +145,7 @@ def test_grid_cells_are_the_renders_of_their_codes(tmp_path, queue, tiny):
             np.testing.assert_array_equal(z[s * apps + a, 8:], app_rows[a, 8:])
             np.testing.assert_array_equal(poses[s * apps + a], want_poses[s])
     grid = _png(tmp_path / "grid_rgb.png")
-    want = _bytes(_render(tmp_path, tiny, ckpt, z, poses, S))  # [8, S, S, 3], one image at a time
+    want = _bytes(_render(tmp_path, tiny, ckpt, z, poses, S))  # [32, S, S, 3], one image at a time
     assert len(np.unique(want.reshape(-1, 3), axis=0)) > 100  # the cells show something
     for s in range(shapes):
         for a in range(apps):
@@ -167,7 +167,7 @@ def test_sweeps_are_grafs_render_poses(tmp_path, tiny):
     S, F = 10, 3
     _run("sample", ckpt, "--config", tiny, "--size", str(S), "--frames", str(F), "--rotate", "--elevate", "--grid",
          "--out", str(tmp_path))
-    z = np.load(tmp_path / "grid_z.npy")[::4][:2]  # cells (0, 0), (1, 0) of the 2-shape grid ...
+    z = np.load(tmp_path / "grid_z.npy")[::4][:2]  # cells (0, 0), (1, 0) of the grid ...
     polar = lambda v: np.degrees(np.arccos(1 - 2 * v))
     p_lo, p_hi = polar(0.25), polar(0.45642)
     for name, angles in (("rotate", [(max(0.1, 360.0 * f / F), (p_lo + p_hi) / 2) for f in range(F)]),
@@ -194,8 +194,8 @@ def test_config_from_checkpoint_metadata_equals_config_file(tmp_path, tiny):
 
 
 def test_graf_defaults_without_config_and_default_frame_counts(tmp_path):
-    """No config anywhere: GRAF's default.yaml (batch 8, 4 appearance codes,
-    imsize 64 unless --size), the network from the tensors (PE 10/4 as GRAF's);
+    """No config anywhere: GRAF's default.yaml (8 × 4 codes, imsize 64 unless
+    --size), the network from the tensors (PE 10/4 as GRAF's);
     sweeps take GRAF's min(range in degrees, 20) frames at min(F/2, 25) fps."""
     torch.manual_seed(_seed())
     net = gt.NeRF(depth=2, width=16, input_ch=63 + 8, input_ch_views=27 + 8, skips=(4,))
@@ -251,3 +251,36 @@ def test_bad_flags_and_files_are_named(tmp_path, tiny):
     a_file.write_text("x")
     _one_line(_run("sample", ckpt, "--config", tiny, "--out", str(a_file), check=False), "--out", "file")
     assert not os.path.exists(out)
+
+
+def test_a_training_runs_checkpoint_log_and_grid(tmp_path):
+    """The whole path on what `graf-cl train` writes (configs/chairs_tiny.yaml,
+    2 iterations on 3 built-in chairs): sample reads the checkpoint's own
+    config and redraws train's last test grid exactly; plot_log reads its
+    log; --to-torch gives a model.pt whose generator and G optimiser GRAF's
+    modules load (its 16² discriminator is libgraf_cl's variant, not GRAF's)."""
+    import sys
+    data, run = tmp_path / "chairs", tmp_path / "run"
+    _run("dataset", "chairs", "--out", str(data), "--models", "3", "--size", "32", "--layout", "graf", "--seed", "5")
+    _run("train", os.path.join(ROOT, "configs", "chairs_tiny.yaml"), "--data", str(data), "--out", str(run),
+         "--iterations", "2", "--set", "training.print_every=1")
+    grids = sorted(n for n in os.listdir(run / "samples") if n.endswith("_rgb.png"))
+    assert grids, os.listdir(run / "samples")
+    _run("sample", str(run / "model.safetensors"), "--grid", "--out", str(tmp_path / "s"))
+    for kind in ("rgb", "depth"):
+        last = run / "samples" / grids[-1].replace("_rgb.png", f"_{kind}.png")
+        np.testing.assert_array_equal(_png(tmp_path / "s" / f"grid_{kind}.png"), _png(last), err_msg=kind)
+    r = subprocess.run([sys.executable, "-m", "pygraf_cl.plot_log", str(run / "log.jsonl"), str(tmp_path / "l.png")],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0 and "2 logged iterations" in r.stdout, r.stderr
+    r = subprocess.run([sys.executable, "-m", "pygraf_cl.convert_graf", "--to-torch", str(run / "model.safetensors"),
+                        str(tmp_path / "model.pt")], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    ckpt = torch.load(tmp_path / "model.pt", weights_only=True)
+    assert ckpt["it"] == 1  # GRAF's index of the last finished iteration
+    net = gt.NeRF(skips=(4,), width_views=16, **TINY_NET)
+    net.load_state_dict(ckpt["generator_test"])
+    opt = torch.optim.RMSprop(net.parameters(), lr=5e-4, alpha=0.99, eps=1e-8)
+    opt.load_state_dict(ckpt["g_optimizer"])
+    assert len(opt.state) == len(list(net.parameters()))
+    torch.optim.lr_scheduler.MultiStepLR(opt, [2, 4], gamma=0.5, last_epoch=ckpt["it"])

@@ -233,7 +233,8 @@ int cmd_sample(int argc, char **argv)
     if (sample_camera_check(&cam, err, sizeof err)) { rc = fail("%s: %s", source ? source : "GRAF's defaults", err); goto done; }
     size_t size = a.have_size ? (size_t)a.size : cfg.imsize;
     uint64_t seed = a.have_seed ? (uint64_t)a.seed : cfg.seed;
-    size_t shapes = cfg.batch_size, apps = cfg.test_appearance_codes ? cfg.test_appearance_codes : SAMPLE_GRID_APPEARANCES;
+    /* graf-cl train's grid: 8 shape codes (GRAF: batch_size, 8 in its configs) × GRAF's appearance count */
+    size_t shapes = SAMPLE_GRID_SHAPES, apps = cfg.test_appearance_codes ? cfg.test_appearance_codes : SAMPLE_GRID_APPEARANCES;
     if ((rc = make_folder(a.out))) goto done;
     rc = 2;
 

@@ -8,7 +8,8 @@
  *                        "rotate_rgb.gif", "rotate_depth.gif", err, n);
  *
  * The test grid (GRAF's train.py, graf.md §5 "Logging"): S shape codes ×
- * A appearance codes (GRAF: S = training.batch_size = 8, A =
+ * A appearance codes (graf-cl train and sample: S = SAMPLE_GRID_SHAPES = 8,
+ * GRAF's training.batch_size in all its configs; A =
  * n_test_samples_with_same_shape_code = 4), one pose per shape code. Row s,
  * column a shows z = [shape_s, appearance_a] seen from pose_s. Everything is
  * drawn from the counter-based RNG with the given seed, so a grid is the
