@@ -20,6 +20,8 @@ sums it is the random-walk estimate 2·√n·eps·Σ|terms| rather than γ_n·Σ
 walk's, wide enough for one dropped product to pass (tests/planted/ holds a
 conv that skips one tap; tests/test_harness.py shows these bounds reject it).
 """
+import ctypes
+
 import numpy as np
 import pyopencl.array as cla
 import pytest
@@ -27,6 +29,7 @@ import torch
 import torch.nn.functional as F
 
 import pygraf_cl.conv as conv
+from oracle import build_path
 
 DTYPES = (np.float32, np.float64)
 ids_dtype = lambda d: np.dtype(d).name  # noqa: E731
@@ -238,9 +241,64 @@ def test_conv_workspace_at_an_offset(queue, oracle):
                  tol=_atol(50, np.float32, terms))
 
 
-def test_conv_workspace_sizes_match_the_c_library(queue):
-    """The Python and C wrappers size and split the workspace identically
-    (both derive it from the same geometry); spot-check the formula."""
+class _Conv2dParams(ctypes.Structure):
+    _fields_ = [(f, ctypes.c_uint) for f in ("stride_h", "stride_w", "pad_h", "pad_w", "tile_m", "tile_n", "wg_x")]
+
+
+class _ConvTranspose2dParams(ctypes.Structure):
+    _fields_ = [(f, ctypes.c_uint) for f in ("stride_h", "stride_w", "pad_h", "pad_w", "output_padding_h",
+                                             "output_padding_w", "tile_m", "tile_n", "wg_x")]
+
+
+C_OPS = {"forward": 0, "backward_input": 1, "backward_weight": 2}  # graf_conv2d_op
+WORKSPACE_CASES = [  # (x_shape, conv2d w_shape, stride, padding): GRAF's layers, odd shapes; each also as a
+    ((16, 128, 16, 16), (256, 128, 4, 4), 2, 1),  # transposed conv of x with weight [Cin][Cout][KH][KW]
+    ((16, 3, 32, 32), (128, 3, 4, 4), 2, 1),
+    ((2, 5, 9, 9), (7, 5, 3, 3), 1, 0),
+    ((3, 3, 9, 13), (1, 3, 3, 2), 3, 2),
+    ((1, 40, 6, 5), (33, 40, 3, 3), 1, 1),
+]
+TRANSPOSE_CASES = [  # (x_shape, w_shape [C1][C2][KH][KW], stride, padding, output_padding): chairs, odd
+    ((2, 256, 8, 8), (256, 92, 5, 5), 2, 2, 1),
+    ((2, 7, 5, 4), (7, 17, 2, 2), 3, 1, 2),
+    ((1, 3, 1, 1), (3, 5, 3, 3), 2, 1, 1),
+]
+
+
+@pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
+def test_conv_workspace_sizes_match_the_c_library(dtype):
+    """pygraf_cl.conv's workspace sizes equal graf_conv2d_workspace_elements and
+    graf_conv_transpose2d_workspace_elements of libgraf_cl.so (through ctypes),
+    for every op, default tiling, on GRAF's layers and odd shapes."""
+    lib = ctypes.CDLL(build_path("libgraf_cl.so"))
+    size4 = ctypes.c_size_t * 4
+    for fn in (lib.graf_conv2d_workspace_elements, lib.graf_conv_transpose2d_workspace_elements):
+        fn.restype = ctypes.c_int
+    c_dtype = 0 if dtype == np.float32 else 1
+    transposes = list(TRANSPOSE_CASES)
+    for x_shape, w_shape, s, p in WORKSPACE_CASES:
+        transposes.append((x_shape, (w_shape[1], w_shape[0]) + w_shape[2:], s, p, 0))
+        for op, code in C_OPS.items():
+            n = ctypes.c_size_t(0)
+            params = _Conv2dParams(s, s, p, p, 0, 0, 0)
+            st = lib.graf_conv2d_workspace_elements(code, c_dtype, size4(*x_shape), size4(*w_shape),
+                                                    ctypes.byref(params), ctypes.byref(n))
+            assert st == 0, f"graf_conv2d_workspace_elements({op}, {x_shape}, {w_shape}) returned {st}"
+            want = conv.workspace_elements(op, x_shape, w_shape, s, p, dtype=dtype)
+            assert n.value == want, f"conv2d {op} {x_shape} {w_shape}: C {n.value}, Python {want}"
+    for x_shape, w_shape, s, p, op_pad in transposes:
+        for op, code in C_OPS.items():
+            n = ctypes.c_size_t(0)
+            params_t = _ConvTranspose2dParams(s, s, p, p, op_pad, op_pad, 0, 0, 0)
+            st = lib.graf_conv_transpose2d_workspace_elements(code, c_dtype, size4(*x_shape), size4(*w_shape),
+                                                              ctypes.byref(params_t), ctypes.byref(n))
+            assert st == 0, f"graf_conv_transpose2d_workspace_elements({op}, {x_shape}, {w_shape}) returned {st}"
+            want = conv.conv_transpose2d_workspace_elements(op, x_shape, w_shape, s, p, op_pad, dtype=dtype)
+            assert n.value == want, f"conv_transpose2d {op} {x_shape} {w_shape}: C {n.value}, Python {want}"
+
+
+def test_conv_workspace_formula(queue):
+    """Spot checks of the workspace formula itself (the C library agrees: above)."""
     # forward, k4 s2 p1 at 16x16, 128 -> 256 channels, float32 tiles of 32:
     # packed input 16*18*18*128 plus a panel of 256*16*128.
     assert conv.workspace_elements("forward", (16, 128, 16, 16), (256, 128, 4, 4), 2, 1) == \
