@@ -20,24 +20,42 @@ import torch
 import torch.nn as nn
 
 from oracle import TOLERANCES
-import pygraf_cl.discriminator as dsc
 
 SN = nn.utils.spectral_norm
 SLOPE = 0.2
 
 
+def graf_conv_stages(imsize=32, ndf=64, nc=3):
+    """(cin, cout, instance norm after it) of each k4 s2 p1 stage, as graf.md §4's
+    table lists them, before the common 512 → 1 k4 s1 p0 logit conv. Written from
+    the table, not from pygraf_cl.discriminator.architecture (the code under test).
+    imsize 16 is libgraf_cl's CPU-sized variant, not GRAF's: the 32² net without
+    its first stage."""
+    tail = [(ndf * 2, ndf * 4, True), (ndf * 4, ndf * 8, True)]
+    heads = {
+        32: [(nc, ndf * 2, True)],                                         # 3→128 + IN
+        64: [(nc, ndf, False), (ndf, ndf * 2, True)],                      # 3→64 (no IN), 64→128 + IN
+        128: [(nc, ndf // 2, False), (ndf // 2, ndf, True), (ndf, ndf * 2, True)],
+    }
+    if imsize == 16:
+        return [(nc, ndf * 4, True), (ndf * 4, ndf * 8, True)]
+    if imsize not in heads:
+        raise ValueError(f"torch_discriminator: imsize {imsize} is not 16, 32, 64 or 128")
+    return heads[imsize] + tail
+
+
 def torch_discriminator(imsize=32, ndf=64, nc=3):
-    """GRAF's DCDiscriminator.main, transcribed from graf.md §4 (float64)."""
+    """GRAF's DCDiscriminator.main from graf.md §4's table (float64): each stage
+    SN-Conv(k4 s2 p1, no bias) [+ InstanceNorm2d] + LeakyReLU(0.2), then
+    SN-Conv(8ndf → 1, k4 s1 p0); Sequential indices as GRAF's (its state_dict
+    keys main.<i>.weight_orig)."""
     mods = []
-    for layer in dsc.architecture(imsize, ndf, nc):
-        if layer[0] == "conv":
-            _, i, cin, cout, s, p = layer
-            assert len(mods) == i
-            mods.append(SN(nn.Conv2d(cin, cout, 4, s, p, bias=False)))
-        elif layer[0] == "in":
-            mods.append(nn.InstanceNorm2d(mods[-1].out_channels))
-        else:
-            mods.append(nn.LeakyReLU(SLOPE))
+    for cin, cout, norm in graf_conv_stages(imsize, ndf, nc):
+        mods.append(SN(nn.Conv2d(cin, cout, 4, 2, 1, bias=False)))
+        if norm:
+            mods.append(nn.InstanceNorm2d(cout))
+        mods.append(nn.LeakyReLU(SLOPE))
+    mods.append(SN(nn.Conv2d(ndf * 8, 1, 4, 1, 0, bias=False)))
     m = nn.Module()
     m.main = nn.Sequential(*mods)
     return m.double()

@@ -26,6 +26,7 @@ import numpy as np
 import pyopencl.array as cla
 import pytest
 import torch
+import torch.nn as nn
 import torch.nn.functional as F
 
 import pygraf_cl.discriminator as dsc
@@ -373,3 +374,19 @@ def test_d_step_matches_torch(queue, oracle, r1):
     for k, v in m.state_dict().items():
         if not k.endswith("orig"):
             assert_close(k, d.state_dict()[k], v, f64, "forward", seed)
+
+
+@pytest.mark.parametrize("imsize,weights", [(32, 2_635_776), (64, 2_763_776), (128, 2_795_008)])
+def test_architecture_is_grafs_table(imsize, weights):
+    """pygraf_cl's layer list equals the torch transcription of graf.md §4's table
+    (tests/discriminator_torch.py, written from the table), and the table's
+    weight counts hold at ndf 64."""
+    m = torch_discriminator(imsize, 64)
+    convs = [(i, mod.in_channels, mod.out_channels, mod.stride[0], mod.padding[0])
+             for i, mod in enumerate(m.main) if isinstance(mod, nn.Conv2d)]
+    ours = [layer[1:] for layer in dsc.architecture(imsize, 64, 3) if layer[0] == "conv"]
+    assert ours == convs
+    kinds = ["conv" if isinstance(mod, nn.Conv2d) else "in" if isinstance(mod, nn.InstanceNorm2d) else "lrelu"
+             for mod in m.main]
+    assert [layer[0] for layer in dsc.architecture(imsize, 64, 3)] == kinds
+    assert sum(p.numel() for name, p in m.named_parameters() if name.endswith("weight_orig")) == weights
