@@ -129,9 +129,10 @@ def _query(net, z, rays_o, rays_d, z_vals, dim_appearance, multires, multires_vi
 
 
 def render_rays(net, z, rays_o, rays_d, near, far, n_samples, dim_appearance, multires=10, multires_views=4,
-                white_bkgd=True, use_viewdirs=True, n_importance=0, jitter=None):
+                white_bkgd=True, use_viewdirs=True, n_importance=0, jitter=None, fine_net=None):
     """Volume-renders rays [R, 3] of one latent code, deterministically;
-    with n_importance > 0, NeRF's hierarchical pass on the same network.
+    with n_importance > 0, NeRF's hierarchical pass on fine_net (GRAF's
+    generator_fine), or on the same network when fine_net is None.
     jitter: (generator, sigma_std) perturbs the coarse pass at float32-error
     level before the pdf, to measure how float32 error there moves the output
     (the fine depths invert a cdf of the coarse weights): every coarse σ_raw
@@ -158,7 +159,7 @@ def render_rays(net, z, rays_o, rays_d, near, far, n_samples, dim_appearance, mu
             inner = inner * (1 + 4e-6 * noise[1][:, 1:-1])
         fine = sample_pdf(mids, inner, n_importance).detach()
         z_vals, _ = torch.sort(torch.cat([z_vals, fine], -1), -1)
-        raw = _query(net, z, rays_o, rays_d, z_vals, *args)
+        raw = _query(net if fine_net is None else fine_net, z, rays_o, rays_d, z_vals, *args)
         rgb, depth, acc, _, _ = raw2outputs(raw, z_vals, rays_d, white_bkgd)
     return rgb, depth, acc, raw[:, -1, 3]
 
@@ -179,13 +180,13 @@ def patch_rays(size, focal, c2w, params, K):
 
 @torch.no_grad()
 def render(net, z, c2w, size, focal, near, far, n_samples, dim_appearance, multires=10, multires_views=4,
-           white_bkgd=True, use_viewdirs=True, n_importance=0, jitter=None):
+           white_bkgd=True, use_viewdirs=True, n_importance=0, jitter=None, fine_net=None):
     """Deterministic full-image render of one latent code (no perturbation, no noise).
     Returns rgb [S, S, 3] in [0, 1] (before GRAF's ×2−1), depth [S, S], acc [S, S]
     and the last sample's σ_raw [S, S] (see last_sample_unstable)."""
     rays_o, rays_d = get_rays(size, size, focal, c2w)
     out = render_rays(net, z, rays_o.reshape(-1, 3), rays_d.reshape(-1, 3), near, far, n_samples, dim_appearance,
-                      multires, multires_views, white_bkgd, use_viewdirs, n_importance, jitter)
+                      multires, multires_views, white_bkgd, use_viewdirs, n_importance, jitter, fine_net)
     return (out[0].reshape(size, size, 3), out[1].reshape(size, size), out[2].reshape(size, size),
             out[3].reshape(size, size))
 

@@ -60,11 +60,12 @@ def _render(tmp, ckpt, z, poses, size, fov, near, far, samples, *extra, check=Tr
     return r
 
 
-def _torch_render(net, z, poses, size, fov, near, far, samples, spec, white=True, use_viewdirs=True, importance=0):
+def _torch_render(net, z, poses, size, fov, near, far, samples, spec, white=True, use_viewdirs=True, importance=0,
+                  fine_net=None):
     focal = size / 2 / math.tan(math.radians(fov) / 2)
     outs = [gt.render(net, torch.from_numpy(z[b]).double(), torch.from_numpy(poses[b]).double()[:3], size, focal,
                       near, far, samples, spec["z_app"], spec["multires"], spec["multires_views"], white, use_viewdirs,
-                      importance)
+                      importance, fine_net=fine_net)
             for b in range(len(z))]
     return [torch.stack([o[i] for o in outs]).numpy() for i in range(4)]
 
@@ -127,17 +128,39 @@ def test_render_fast_math_equals_torch(tmp_path, oracle):
 
 
 def test_render_hierarchical_equals_torch(tmp_path, oracle):
-    """--importance M: NeRF's fine pass (same network, det sampling, sorted merge)."""
+    """--importance M: NeRF's fine pass (det sampling, sorted merge); without a
+    generator_fine in the checkpoint the coarse network serves both passes, and
+    the summary says so."""
+    r = _check_hierarchical(tmp_path, oracle, with_fine=False)
+    assert "fine pass: the coarse network generator (the checkpoint has no generator_fine)" in r.stdout, r.stdout
+
+
+def test_render_hierarchical_uses_the_fine_network(tmp_path, oracle):
+    """A checkpoint trained with N_importance > 0 holds generator_fine and its
+    EMA copy generator_fine_test: the fine pass runs generator_fine_test (a
+    network of another width here), as GRAF renders."""
+    r = _check_hierarchical(tmp_path, oracle, with_fine=True)
+    assert "fine pass: generator_fine_test" in r.stdout, r.stdout
+
+
+def _check_hierarchical(tmp_path, oracle, with_fine):
     spec = SMALL
     net = _net(spec, oracle.seed)
+    fine_spec = dict(SMALL, width=24, width_views=12)
+    fine = _net(fine_spec, oracle.seed + 1) if with_fine else None
     ckpt = str(tmp_path / "g.safetensors")
-    _save(net, ckpt)
+    extra = {}
+    if with_fine:  # the EMA copy is the one to use; generator_fine is a decoy
+        decoy = _net(fine_spec, oracle.seed + 2)
+        extra = {f"generator_fine.{k}": v.float().contiguous() for k, v in decoy.state_dict().items()}
+        extra.update({f"generator_fine_test.{k}": v.float().contiguous() for k, v in fine.state_dict().items()})
+    _save(net, ckpt, extra=extra)
     z = oracle.randn(1, 16).astype(np.float32)
     poses = _poses(oracle.rng, 1, 10.0)
     args = (8, 30.0, 7.5, 12.5, 16)
     r = _render(tmp_path, ckpt, z, poses, *args, "--importance", "12", "--chunk", "20")
     assert "16+12 samples" in r.stdout
-    want = _torch_render(net, z, poses, *args, spec, importance=12)
+    want = _torch_render(net, z, poses, *args, spec, importance=12, fine_net=fine)
     got = np.load(str(tmp_path / "out.npy"))
     # The fine depths invert a cdf of the coarse weights: d depth / d cdf = bin
     # width / pdf (tests/test_sampling.py), so the output inherits the float32
@@ -165,7 +188,8 @@ def test_render_hierarchical_equals_torch(tmp_path, oracle):
     spread = np.zeros_like(want[0])
     for k in range(8):
         jit = (torch.Generator().manual_seed(oracle.seed + k), sigma_err)
-        alt = gt.render(net, z0, c2w, 8, focal, 7.5, 12.5, 16, spec["z_app"], n_importance=12, jitter=jit)[0].numpy()
+        alt = gt.render(net, z0, c2w, 8, focal, 7.5, 12.5, 16, spec["z_app"], n_importance=12, jitter=jit,
+                        fine_net=fine)[0].numpy()
         spread = np.maximum(spread, np.abs(alt - want[0][0]))
     unstable = gt.last_sample_unstable(torch.from_numpy(want[3])).numpy()
     err = np.where(unstable[..., None], 0, np.abs(got - want[0]))
@@ -178,6 +202,7 @@ def test_render_hierarchical_equals_torch(tmp_path, oracle):
                                   f"excluded) [seed {oracle.seed}]")
     print(f"hierarchical: max error {err.max():.2e}, max spread {spread.max():.2e}, worst error/bound "
           f"{(err / bound).max():.2f}, {loose} of 64 pixels with bound > 2e-4")
+    return r
 
 
 def test_render_graf_default_network(tmp_path, oracle):

@@ -8,6 +8,9 @@
  * Z: float32 [B, z_dim]; P: float32 [B, 3, 4] or [B, 4, 4] camera-to-world.
  * Z must be finite and each pose's rotation orthonormal (within 1e-3).
  * OUT: float32 [B, S, S, 3] in [0, 1]; depth and acc float32 [B, S, S].
+ * With --importance, the fine pass runs generator_fine_test.* (else
+ * generator_fine.*) when the checkpoint has one, as GRAF does; otherwise the
+ * coarse network serves both passes and the summary says so.
  * Uses generator_test.* (the averaged generator) when present, else
  * generator.*; the network's shape comes from the tensors. Deterministic. */
 #include "commands.h"
@@ -250,7 +253,7 @@ int cmd_render(int argc, char **argv)
     graf_safetensors *st = NULL;
     graf_npy z = {0}, poses = {0};
     graf_context *ctx = NULL;
-    graf_generator *g = NULL;
+    graf_generator *g = NULL, *g_fine = NULL;
     float *rgb = NULL, *depth = NULL, *acc = NULL, *c2w = NULL;
     rc = 1;
     if (graf_safetensors_load(a.checkpoint, &st, err, sizeof err)) { rc = fail("--checkpoint: %s", err); goto done; }
@@ -299,6 +302,23 @@ int cmd_render(int argc, char **argv)
     graf_context_set_fast_math(ctx, a.fast_math);
     if ((s = graf_generator_create(ctx, &cfg, &g))) { rc = fail("%s", graf_context_last_error(ctx)); goto done; }
     if (graf_generator_load(g, st, prefix, err, sizeof err)) { rc = fail("--checkpoint: %s", err); goto done; }
+    /* NeRF's fine network (EMA copy preferred) for the hierarchical pass, as GRAF renders with N_importance > 0. */
+    const char *fine_prefix = graf_safetensors_find(st, "generator_fine_test.pts_linears.0.weight") ? "generator_fine_test"
+                              : graf_safetensors_find(st, "generator_fine.pts_linears.0.weight")    ? "generator_fine"
+                                                                                                     : NULL;
+    if (cfg.n_importance && fine_prefix) {
+        graf_generator_config fcfg = cfg;
+        if (graf_generator_config_from_checkpoint(st, fine_prefix, &fcfg, err, sizeof err) ||
+            graf_generator_config_validate(&fcfg, err, sizeof err)) {
+            rc = fail("--checkpoint: %s", err);
+            goto done;
+        }
+        if (graf_generator_create(ctx, &fcfg, &g_fine) || graf_generator_set_fine(g, g_fine)) {
+            rc = fail("%s", graf_context_last_error(ctx));
+            goto done;
+        }
+        if (graf_generator_load(g_fine, st, fine_prefix, err, sizeof err)) { rc = fail("--checkpoint: %s", err); goto done; }
+    }
 
     size_t S = (size_t)a.size, n = B * S * S;
     rgb = malloc(n * 3 * sizeof *rgb);
@@ -323,6 +343,9 @@ int cmd_render(int argc, char **argv)
            B, S, S, cfg.n_samples, cfg.n_importance,
            (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec), prefix, cfg.chunk_rays,
            peak_mib());
+    if (cfg.n_importance)
+        printf(g_fine ? "fine pass: %s\n" : "fine pass: the coarse network %s (the checkpoint has no generator_fine)\n",
+               g_fine ? fine_prefix : prefix);
     rc = 0;
 done:
     free(rgb);
@@ -333,6 +356,7 @@ done:
     graf_npy_free(&poses);
     graf_safetensors_free(st);
     graf_generator_release(g);
+    graf_generator_release(g_fine);
     graf_context_release(ctx);
     return rc;
 }

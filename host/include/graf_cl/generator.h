@@ -98,6 +98,14 @@ GRAF_API graf_status graf_generator_render(graf_generator *g, const float *z, co
                                            size_t batch, size_t size, double focal, float *rgb,
                                            float *depth, float *acc);
 
+/* NeRF's fine network: with n_importance > 0 the hierarchical pass runs
+ * `fine` on the merged samples, as GRAF does for checkpoints trained with
+ * N_importance > 0 (generator_fine / generator_fine_test). fine must share the
+ * context, z_dim, dim_appearance, multires(_views), use_viewdirs, n_samples,
+ * n_importance and chunk_rays (GRAF_ERROR_CONFIG otherwise), and outlive g;
+ * NULL (the default) lets g serve both passes. */
+GRAF_API graf_status graf_generator_set_fine(graf_generator *g, graf_generator *fine);
+
 /* ---------------------------------------------------------------- training */
 
 /* One batch of rays for the patch forward/backward, all on the device. */

@@ -245,11 +245,12 @@ static graf_tensor raw_tensor(graf_generator *g, cl_mem buf, size_t R)
 /* Composites raw [R, Ns, 4] at depths zbuf [R, Ns] into the chunk's rows of
  * rgb_all (and of the depth/acc maps); weights [R, Ns] too when asked. */
 static graf_status chunk_composite(graf_generator *g, const graf_generator_batch *bt, const chunk *c,
-                                   const graf_tensor *rgb_all, int with_maps, size_t Ns, cl_mem zbuf, int with_weights)
+                                   const graf_tensor *rgb_all, int with_maps, size_t Ns, cl_mem zbuf, int with_weights,
+                                   cl_mem raw_buf)
 {
     size_t R = c->R, N = Ns, ray0 = c->b * c->rays + c->r0;
     graf_build_options o = compositing_options(g, bt->noise_std > 0);
-    graf_tensor raw = rays_by_samples(g->raw, R, N, 4), zv = gen_mat(zbuf, 0, R, N, N);
+    graf_tensor raw = rays_by_samples(raw_buf, R, N, 4), zv = gen_mat(zbuf, 0, R, N, N);
     graf_tensor rd = gen_mat(g->rays_d, ray0 * 3, R, 3, 3), nz = gen_mat(g->noise, 0, R, N, N);
     graf_tensor rgb = gen_mat(rgb_all->buffer, rgb_all->offset / sizeof(float) + ray0 * 3, R, 3, 3);
     graf_tensor depth = gen_vec(g->out_depth, ray0, R), acc = gen_vec(g->out_acc, ray0, R);
@@ -258,22 +259,28 @@ static graf_status chunk_composite(graf_generator *g, const graf_generator_batch
                                   with_maps ? &depth : NULL, with_maps ? &acc : NULL, NULL, with_weights ? &w : NULL, NULL);
 }
 
-/* NeRF's hierarchical pass (graf.md §3) with the same network (GRAF has no
- * fine network): n_importance depths from the coarse weights (det: evenly
- * spaced u), merged with the coarse ones, and the MLP on all of them. */
-static graf_status chunk_importance(graf_generator *g, const graf_generator_batch *bt, const chunk *c)
+/* NeRF's hierarchical pass (graf.md §3): n_importance depths from the coarse
+ * weights (det: evenly spaced u), merged with the coarse ones, and the fine
+ * network (g->fine_net, or g itself) on all of them, its raw in net->raw. */
+static graf_status chunk_importance(graf_generator *g, const graf_generator_batch *bt, const chunk *c,
+                                    graf_generator *net)
 {
     size_t R = c->R, N = g->cfg.n_samples, Ni = g->cfg.n_importance, Nt = N + Ni, ray0 = c->b * c->rays + c->r0;
     graf_tensor zv = gen_mat(g->z_vals, 0, R, N, N), mids = gen_mat(g->mids, 0, R, N - 1, N - 1);
     graf_tensor inner = gen_mat(g->weights, 1, R, N - 2, N); /* weights[:, 1:-1], a strided view */
     graf_tensor fine = gen_mat(g->fine, 0, R, Ni, Ni), all = gen_mat(g->z_all, 0, R, Nt, Nt);
     graf_tensor ro = gen_mat(g->rays_o, ray0 * 3, R, 3, 3), rd = gen_mat(g->rays_d, ray0 * 3, R, 3, 3);
-    graf_tensor pts = rays_by_samples(g->pts, R, Nt, 3);
+    graf_tensor pts = rays_by_samples(net->pts, R, Nt, 3);
     CHECK_ST(graf_sample_midpoints(g->ctx, NULL, &zv, &mids, NULL));
     CHECK_ST(graf_sample_pdf(g->ctx, NULL, &mids, &inner, NULL, &fine, NULL));
     CHECK_ST(graf_sample_merge(g->ctx, NULL, &zv, &fine, &all, NULL));
     CHECK_ST(graf_sample_points(g->ctx, NULL, &ro, &rd, &all, &pts, NULL));
-    return chunk_mlp(g, bt, c, Nt, 0);
+    if (net != g) { /* the fine network reads the chunk's view directions from its own buffer */
+        cl_int err = clEnqueueCopyBuffer(graf_context_queue(g->ctx), g->viewdirs, net->viewdirs, 0, 0,
+                                         R * 3 * sizeof(float), 0, NULL, NULL);
+        if (err != CL_SUCCESS) return graf_fail(g->ctx, (graf_status)err, "generator: copying view directions");
+    }
+    return chunk_mlp(net, bt, c, Nt, 0);
 }
 
 static graf_status check_rgb(graf_generator *g, const graf_generator_batch *bt, const graf_tensor *t,
@@ -303,16 +310,19 @@ static graf_status forward_all(graf_generator *g, const graf_generator_batch *bt
     size_t rays = bt->K * bt->K;
     CHECK_ST(check_rgb(g, bt, rgb, "rgb", B, rays));
     CHECK_ST(prepare_batch(g, bt, B));
+    graf_generator *net = g->cfg.n_importance && g->fine_net ? g->fine_net : g; /* the fine pass's network */
+    if (net != g) CHECK_ST(prepare_batch(net, bt, B));                  /* its own latent biases */
     for (size_t b = 0; b < B; ++b)
         for (size_t r0 = 0; r0 < rays; r0 += g->cfg.chunk_rays) {
             chunk c = {b, r0, rays - r0 < g->cfg.chunk_rays ? rays - r0 : g->cfg.chunk_rays, rays};
             CHECK_ST(chunk_forward(g, bt, &c, 0));
             if (g->cfg.n_importance) {
-                CHECK_ST(chunk_composite(g, bt, &c, rgb, 0, g->cfg.n_samples, g->z_vals, 1));
-                CHECK_ST(chunk_importance(g, bt, &c));
-                CHECK_ST(chunk_composite(g, bt, &c, rgb, with_maps, g->cfg.n_samples + g->cfg.n_importance, g->z_all, 0));
+                CHECK_ST(chunk_composite(g, bt, &c, rgb, 0, g->cfg.n_samples, g->z_vals, 1, g->raw));
+                CHECK_ST(chunk_importance(g, bt, &c, net));
+                CHECK_ST(chunk_composite(g, bt, &c, rgb, with_maps, g->cfg.n_samples + g->cfg.n_importance, g->z_all, 0,
+                                         net->raw));
             } else {
-                CHECK_ST(chunk_composite(g, bt, &c, rgb, with_maps, g->cfg.n_samples, g->z_vals, 0));
+                CHECK_ST(chunk_composite(g, bt, &c, rgb, with_maps, g->cfg.n_samples, g->z_vals, 0, g->raw));
             }
         }
     return GRAF_SUCCESS;
@@ -485,4 +495,29 @@ graf_status graf_generator_render(graf_generator *g, const float *z, const float
     clReleaseMemObject(bz);
     clReleaseMemObject(bc);
     return st;
+}
+
+graf_status graf_generator_set_fine(graf_generator *g, graf_generator *fine)
+{
+    if (!g) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "generator_set_fine: generator is NULL");
+    if (fine == g) fine = NULL;
+    if (fine) {
+        const graf_generator_config *a = &g->cfg, *b = &fine->cfg;
+        if (fine->ctx != g->ctx)
+            return graf_fail(g->ctx, GRAF_ERROR_INVALID_ARGUMENT, "generator_set_fine: the networks have different contexts");
+        if (a->z_dim != b->z_dim || a->dim_appearance != b->dim_appearance || a->multires != b->multires ||
+            a->multires_views != b->multires_views || a->use_viewdirs != b->use_viewdirs)
+            return graf_fail(g->ctx, GRAF_ERROR_CONFIG,
+                             "generator_set_fine: the fine network's inputs (z_dim %u, dim_appearance %u, multires %u/%u, "
+                             "use_viewdirs %d) differ from the coarse one's (%u, %u, %u/%u, %d)",
+                             b->z_dim, b->dim_appearance, b->multires, b->multires_views, b->use_viewdirs, a->z_dim,
+                             a->dim_appearance, a->multires, a->multires_views, a->use_viewdirs);
+        if (a->n_samples != b->n_samples || a->n_importance != b->n_importance || a->chunk_rays != b->chunk_rays)
+            return graf_fail(g->ctx, GRAF_ERROR_CONFIG,
+                             "generator_set_fine: the fine network must be created with the same n_samples, n_importance "
+                             "and chunk_rays (%u, %u, %zu; it has %u, %u, %zu)",
+                             a->n_samples, a->n_importance, a->chunk_rays, b->n_samples, b->n_importance, b->chunk_rays);
+    }
+    g->fine_net = fine;
+    return GRAF_SUCCESS;
 }

@@ -47,6 +47,10 @@ struct graf_generator {
     cl_mem lat0, lat_skip, lat_view;     /* latent biases [B, width] / [B, width_views] */
     cl_mem d_lat0, d_lat_skip, d_lat_view;
     cl_mem out_rgb, out_depth, out_acc;  /* render outputs [B·rays·…] */
+
+    /* NeRF's fine network for the hierarchical pass (graf_generator_set_fine;
+     * not owned), or NULL: this network serves both passes. */
+    graf_generator *fine_net;
 };
 
 graf_tensor gen_mat(cl_mem buf, size_t off_elems, size_t rows, size_t cols, size_t ld);
