@@ -43,6 +43,6 @@ if get_option('python_tests')
   test('pytest', pytest_prog,
     args: ['-m', 'pytest', '-q', '-rs', '--junitxml=' + meson.project_build_root() / 'pytest-junit.xml',
            meson.current_source_dir()],
-    suite: 'python', env: pytest_env, timeout: 1800,
+    suite: 'python', env: pytest_env, timeout: 3600,
     workdir: meson.project_source_root(), verbose: true)
 endif

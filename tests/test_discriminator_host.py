@@ -326,8 +326,13 @@ def test_bad_inputs(tmp_path, oracle):
     assert "'discriminator.main.6.weight_v'" in c.run(ckpt=bad_v, fail=True)
     bad_w = ckpt("bad_w", {**sd, "discriminator.main.3.weight_orig": torch.zeros(32, 15, 4, 4)})
     assert "discriminator.main.3.weight_orig" in c.run(ckpt=bad_w, fail=True)
+    # 3 convs are the 16² variant: a 32² D without its last conv has the wrong shapes for it …
     three = ckpt("three", {k: v for k, v in sd.items() if not k.startswith("discriminator.main.9.")})
-    assert "3 'discriminator.main.<i>.weight_orig'" in c.run(ckpt=three, fail=True)
+    assert "must be [1, 32, 4, 4] for imsize 16" in c.run(ckpt=three, fail=True)
+    # … and 2 convs fit no GRAF discriminator.
+    two = ckpt("two", {k: v for k, v in sd.items()
+                       if not k.startswith(("discriminator.main.9.", "discriminator.main.6."))})
+    assert "2 'discriminator.main.<i>.weight_orig'" in c.run(ckpt=two, fail=True)
     nan = ckpt("nan", {**sd, "discriminator.main.0.weight_orig": torch.full_like(sd["discriminator.main.0.weight_orig"], float("nan"))})
     assert "non-finite" in c.run(ckpt=nan, fail=True)
     x16 = c.array("x16", np.zeros((2, 3, 16, 16)))
