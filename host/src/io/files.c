@@ -92,6 +92,24 @@ graf_status graf_io_read_file(const char *path, unsigned char **data, size_t *si
     return GRAF_SUCCESS;
 }
 
+/* fsync of the folder holding path, so a rename survives a power cut. Best
+ * effort: some file systems refuse to fsync a folder, and the file's own
+ * data is already on disk. path is modified (cut at its last '/'). */
+static void sync_parent_folder(char *path)
+{
+    char *slash = strrchr(path, '/');
+    const char *dir = ".";
+    if (slash == path) dir = "/";
+    else if (slash) {
+        *slash = 0;
+        dir = path;
+    }
+    int dfd = open(dir, O_RDONLY | O_DIRECTORY);
+    if (dfd < 0) return;
+    (void)fsync(dfd);
+    close(dfd);
+}
+
 graf_status graf_io_write_atomic(const char *path, const graf_io_piece *pieces, size_t count,
                                  char *err, size_t err_len)
 {
@@ -132,6 +150,7 @@ graf_status graf_io_write_atomic(const char *path, const graf_io_piece *pieces, 
     if (st == GRAF_SUCCESS && rename(tmp, path) != 0)
         st = graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: rename failed (%s)", path, strerror(errno));
     if (st != GRAF_SUCCESS) unlink(tmp);
+    if (st == GRAF_SUCCESS) sync_parent_folder(tmp); /* the rename itself reaches the disk */
     free(tmp);
     return st;
 }
