@@ -6,7 +6,9 @@
  *     graf_generator *g;
  *     graf_generator_create(ctx, &cfg, &g);
  *     graf_generator_load(g, st, "generator_test", err, n);
- *     graf_generator_render(g, z, c2w, B, 128, focal, rgb, depth, acc, err, n);   // host arrays
+ *     graf_generator_render(g, z, c2w, B, 128, focal, rgb, depth, acc);   // host arrays, blocks
+ *
+ * (tests/test_header_examples.py compiles this example.)
  *
  * The network (graf.md §1.4): a ReLU trunk of `depth` layers of `width`
  * units on [PE(x), z_shape], [PE(x), z_shape] re-concatenated after layer
@@ -132,7 +134,7 @@ GRAF_API graf_status graf_generator_backward(graf_generator *g, const graf_gener
 GRAF_API graf_status graf_generator_zero_grad(graf_generator *g);
 
 /* The parameters in PyTorch's state-dict order: name, value and gradient
- * (dense tensors of the context's dtype, PyTorch layout). */
+ * (dense float32 tensors, PyTorch layout: the generator is float32). */
 GRAF_API size_t graf_generator_param_count(const graf_generator *g);
 GRAF_API graf_status graf_generator_param(graf_generator *g, size_t index, const char **name,
                                           graf_tensor *value, graf_tensor *grad);
