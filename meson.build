@@ -61,6 +61,14 @@ embedded_kernels_c = custom_target('embedded_kernels',
   output: 'embedded_kernels.c',
   command: [python, files('host/tools/embed_kernels.py'), '@OUTPUT@', '@INPUT@'])
 
+# -Dfuzz=true: everything gets libFuzzer's coverage hooks (tests/fuzz/).
+if get_option('fuzz')
+  if cc.get_id() != 'clang' or not get_option('b_sanitize').contains('address')
+    error('-Dfuzz=true needs CC=clang CXX=clang++ and -Db_sanitize=address,undefined')
+  endif
+  add_project_arguments('-fsanitize=fuzzer-no-link', language: ['c', 'cpp'])
+endif
+
 inc = include_directories('host/include', 'host/src')
 # Runtime first, then one line per kernel family's host wrapper (ops/).
 graf_cl_sources = files(

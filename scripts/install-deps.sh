@@ -12,6 +12,7 @@ APT_PACKAGES=(
   ocl-icd-opencl-dev opencl-headers ocl-icd-libopencl1 pocl-opencl-icd clinfo
   librandom123-dev libyaml-dev libcjson-dev libopenimageio-dev g++
   libopenmpi-dev openmpi-bin   # optional: graf-cl train over MPI (meson -Dmpi=auto, docs/mpi.md)
+  clang libclang-rt-14-dev  # the fuzz targets' libFuzzer build (tests/fuzz/)
 )
 
 missing=()

@@ -29,6 +29,8 @@ foreach name : c_tests
   test(name, exe, suite: 'c', env: c_test_env, timeout: 300)
 endforeach
 
+subdir('fuzz')
+
 # Helper programs the pytest suite drives (not tests themselves).
 executable('generator_probe', files('c/generator_probe.c'), dependencies: [graf_cl_dep, m_dep])
 executable('discriminator_probe', files('c/discriminator_probe.c'), dependencies: [graf_cl_dep, m_dep])

@@ -110,6 +110,17 @@ static void sync_parent_folder(char *path)
     close(dfd);
 }
 
+graf_status graf_io_check_regular(const char *path, char *err, size_t err_len)
+{
+    if (!path) return graf_io_fail(err, err_len, GRAF_ERROR_NULL_HANDLE, "file path is NULL");
+    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0) return graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: cannot open (%s)", path, strerror(errno));
+    struct stat sb;
+    int regular = fstat(fd, &sb) == 0 && S_ISREG(sb.st_mode);
+    close(fd);
+    return regular ? GRAF_SUCCESS : graf_io_fail(err, err_len, GRAF_ERROR_IO, "%s: not a regular file", path);
+}
+
 graf_status graf_io_write_atomic(const char *path, const graf_io_piece *pieces, size_t count,
                                  char *err, size_t err_len)
 {

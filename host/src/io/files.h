@@ -21,6 +21,10 @@ const char *graf_io_shown(const char *text, char buf[GRAF_IO_SHOWN]);
 graf_status graf_io_read_file(const char *path, unsigned char **data, size_t *size, char *err,
                               size_t err_len);
 
+/* GRAF_SUCCESS when path is a regular file, checked without blocking on a
+ * FIFO; for readers that hand the path to another library. */
+graf_status graf_io_check_regular(const char *path, char *err, size_t err_len);
+
 /* Writes the pieces to PATH.tmp-XXXXXX, fsyncs, renames over path. */
 typedef struct graf_io_piece {
     const void *data;

@@ -2,8 +2,6 @@
 // reading and writing 8-bit images. Exceptions never cross into C.
 #include "graf_cl/image.h"
 
-#include <memory>
-
 #include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 
@@ -154,19 +152,16 @@ extern "C" graf_status graf_image_read(const char *path, int want_channels, graf
     std::string p(path);
     if (want_channels != 0 && want_channels != 1 && want_channels != 3)
         return fail(err, err_len, GRAF_ERROR_INVALID_ARGUMENT, p + ": want_channels must be 0, 1 or 3");
-    // Read the file ourselves (a FIFO or device is refused, not waited on),
-    // then decode from memory.
-    unsigned char *bytes = nullptr;
-    size_t size = 0;
-    graf_status st = graf_io_read_file(path, &bytes, &size, err, err_len);
+    // A FIFO or device is refused here: OpenImageIO would wait on it. (The
+    // file is opened by name, not decoded from memory: OpenImageIO 2.4's PNG
+    // reader leaks on a truncated file read through a memory proxy.)
+    graf_status st = graf_io_check_regular(path, err, err_len);
     if (st != GRAF_SUCCESS) return st;
-    std::unique_ptr<unsigned char, decltype(&std::free)> owned(bytes, &std::free);
     try {
         // Return alpha as stored, not premultiplied (OpenImageIO's default).
         OIIO::ImageSpec config;
         config.attribute("oiio:UnassociatedAlpha", 1);
-        OIIO::Filesystem::IOMemReader memory(bytes, size);
-        auto in = OIIO::ImageInput::open(p, &config, &memory);
+        auto in = OIIO::ImageInput::open(p, &config);
         if (!in) return fail(err, err_len, GRAF_ERROR_PARSE, p + ": cannot read as an image (" + OIIO::geterror() + ")");
         const OIIO::ImageSpec &spec = in->spec();
         int w = spec.width, h = spec.height, c = spec.nchannels;
