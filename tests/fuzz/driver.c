@@ -204,11 +204,14 @@ static size_t mutate(uint8_t *buf, size_t size, const corpus *c)
                 size -= n;
             }
             break;
-        case 3: /* duplicate a run */
-            if (size && size < MAX_INPUT / 2) {
+        case 3: /* duplicate a run (of at most 256 bytes) */
+            if (size && size + 256 <= MAX_INPUT) {
+                uint8_t run[256];
                 size_t from = below(size), n = 1 + below(size - from);
+                if (n > sizeof run) n = sizeof run;
+                memcpy(run, buf + from, n);
                 memmove(buf + at + n, buf + at, size - at);
-                memcpy(buf + at, buf + (from >= at ? from + n : from), n);
+                memcpy(buf + at, run, n);
                 size += n;
             }
             break;
