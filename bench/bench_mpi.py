@@ -58,7 +58,8 @@ def graf_parameter_counts():
 
 
 def run(exe, config, data, out, ranks, iterations, batch, threads):
-    env = dict(os.environ, POCL_MAX_PTHREAD_COUNT=str(threads), POCL_CPU_MAX_CU_NUM=str(threads))
+    env = dict(os.environ, POCL_MAX_PTHREAD_COUNT=str(threads), POCL_CPU_MAX_CU_NUM=str(threads),
+               GRAF_CL_MPI_SPLIT_WAIT="1")
     cmd = [exe, "train", config, "--data", data, "--out", out, "--iterations", str(iterations),
            "--set", "training.print_every=1", "--set", f"training.batch_size={batch}"]
     if ranks:
@@ -70,6 +71,14 @@ def run(exe, config, data, out, ranks, iterations, batch, threads):
     if r.returncode:
         sys.exit(f"bench_mpi: {' '.join(cmd)} failed:\n{r.stderr}")
     return [json.loads(line) for line in open(os.path.join(out, "log.jsonl"))]
+
+
+def exchanged_floats(checkpoint):
+    """Floats with gradients: generator.* and discriminator.*.weight_orig."""
+    from safetensors import safe_open
+    with safe_open(checkpoint, "np") as f:
+        return sum(int(np.prod(f.get_slice(k).get_shape())) for k in f.keys()
+                   if k.startswith("generator.") or (k.startswith("discriminator.") and k.endswith("weight_orig")))
 
 
 def main():
@@ -97,13 +106,19 @@ def main():
             step = np.median([e["step_seconds"] for e in log])
             share = np.median([e.get("allreduce_seconds", 0.0) / e["step_seconds"] for e in log])
             mpi = np.median([e.get("mpi_seconds", 0.0) for e in log])
-            rows[ranks or 1].append((step, share, mpi))
+            wait = np.median([e.get("mpi_wait_seconds", 0.0) for e in log])
+            rows[ranks or 1].append((step, share, mpi, wait))
+    floats = exchanged_floats(os.path.join(tmp, "b0_r0", "model.safetensors"))
     shutil.rmtree(tmp, ignore_errors=True)
 
     print(f"graf-cl train {os.path.relpath(a.config, ROOT)}, global batch {a.batch}, {a.threads} PoCL thread(s) "
           f"per process, {a.iterations} timed iterations x {a.blocks} blocks (machine shared with other jobs: "
           f"noisy)")
-    print(f"{'processes':>9} {'step s':>9} {'it/s':>7} {'range it/s':>15} {'allreduce':>10} {'mpi s':>9}")
+    print(f"networks: {floats:,} floats with gradients ({4 * floats / 1e3:.0f} kB exchanged per step)")
+    print("allreduce: share of the step in the two exchanges (barrier wait + copies + MPI); wait: the barrier "
+          "before them (the other rank still computing); mpi: the MPI_Allreduce calls alone")
+    print(f"{'processes':>9} {'step s':>9} {'it/s':>7} {'range it/s':>15} {'allreduce':>10} {'wait ms':>9} "
+          f"{'mpi ms':>9}")
     base = None
     for ranks in (1, a.ranks):
         steps = np.array([r[0] for r in rows[ranks]])
@@ -111,14 +126,23 @@ def main():
         base = base or step
         share = float(np.median([r[1] for r in rows[ranks]]))
         mpi = float(np.median([r[2] for r in rows[ranks]]))
+        wait = float(np.median([r[3] for r in rows[ranks]]))
         print(f"{ranks:>9} {step:>9.4f} {1 / step:>7.3f} {1 / steps.max():>7.3f}-{1 / steps.min():<7.3f} "
-              f"{100 * share:>9.2f}% {mpi:>9.2e}")
+              f"{100 * share:>9.2f}% {1e3 * wait:>9.3f} {1e3 * mpi:>9.3f}")
     print(f"speed-up at {a.ranks} ranks: {base / float(np.median([r[0] for r in rows[a.ranks]])):.2f}x")
 
     g, d = graf_parameter_counts()
     nbytes = 4 * (g + d)
     print(f"\nModel for GRAF's default networks: G {g:,} + D {d:,} = {g + d:,} parameters, "
           f"{nbytes / 1e6:.1f} MB of float32 gradients per step")
+    micro = os.path.join(a.build, "bench", "mpi_allreduce")
+    if os.path.exists(micro):
+        mpirun = [shutil.which("mpirun"), "-np", str(a.ranks), "--oversubscribe"] + \
+                 (["--allow-run-as-root"] if os.geteuid() == 0 else [])
+        for floats in (floats, g + d):
+            r = subprocess.run(mpirun + [micro, str(floats)], capture_output=True, text=True)
+            print("MPI_Allreduce alone on this machine (shared memory):",
+                  r.stdout.strip() if r.returncode == 0 else r.stderr.strip())
     latency = 5e-6
     print("step(N) = compute/N + 2(N-1)/N * bytes/bandwidth + 2(N-1)*latency (5 us); GRAF's batch 8 caps N at 8")
     for compute in (0.1, 0.5):

@@ -175,6 +175,7 @@ static void log_line(FILE *log, const graf_train_stats *s, double it_per_s, doub
     if (par->active)
         fprintf(log, ", \"ranks\": %d, \"allreduce_seconds\": %.6g, \"mpi_seconds\": %.6g", par->size,
                 s->allreduce_seconds, par->mpi_seconds);
+    if (par->split_wait) fprintf(log, ", \"mpi_wait_seconds\": %.6g", par->wait_seconds);
     if (profile) {
         fprintf(log, ", \"phases\": {");
         for (int p = 0; p < GRAF_TRAIN_PHASES; ++p)
@@ -377,7 +378,7 @@ static int train_loop(train_args *args, graf_train_config *cfgp, train_parallel 
             break;
         }
         graf_train_stats s;
-        par->mpi_seconds = 0;
+        par->mpi_seconds = par->wait_seconds = 0;
         graf_status st = graf_trainer_step(r.t, draws, &s, err, sizeof err);
         if (!st && draws && (trace_draws(draws, a.trace, it + 1, err, sizeof err) ||
                              trace_state(r.t, a.trace, it + 1, err, sizeof err)))

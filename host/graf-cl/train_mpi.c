@@ -49,6 +49,8 @@ int train_parallel_start(train_parallel *p, int *argc, char ***argv, char *err, 
         mpi_message(rc, err, err_len, "MPI_Comm_split_type");
         return -1;
     }
+    const char *split = getenv("GRAF_CL_MPI_SPLIT_WAIT");
+    p->split_wait = split && !strcmp(split, "1");
     MPI_Comm_rank(node, &p->local_rank);
     MPI_Comm_free(&node);
     return 0;
@@ -62,6 +64,16 @@ graf_status train_parallel_allreduce(void *user, void *data, size_t count, graf_
     MPI_Datatype type = dtype == GRAF_DTYPE_FLOAT64 ? MPI_DOUBLE : MPI_FLOAT;
     size_t es = dtype == GRAF_DTYPE_FLOAT64 ? sizeof(double) : sizeof(float);
     double t0 = MPI_Wtime();
+    if (p->split_wait) {
+        int rc = MPI_Barrier(MPI_COMM_WORLD);
+        if (rc != MPI_SUCCESS) {
+            mpi_message(rc, err, err_len, "MPI_Barrier");
+            return GRAF_ERROR_IO;
+        }
+        double t1 = MPI_Wtime();
+        p->wait_seconds += t1 - t0;
+        t0 = t1;
+    }
     /* MPI counts are int: a buffer above 2^31 − 1 values goes in pieces. */
     for (size_t at = 0; at < count;) {
         size_t n = count - at < (size_t)INT_MAX ? count - at : (size_t)INT_MAX;

@@ -12,6 +12,11 @@ typedef struct train_parallel {
     int local_rank;      /* among the processes of this machine (picks the device) */
     int active;          /* MPI was started here (and must be finished) */
     double mpi_seconds;  /* time spent in the all-reduce calls, summed (the caller resets it) */
+    /* GRAF_CL_MPI_SPLIT_WAIT=1 (bench/bench_mpi.py): an MPI_Barrier before
+     * each all-reduce, timed here, so mpi_seconds is the exchange alone and
+     * wait_seconds the wait for the slowest rank. */
+    int split_wait;
+    double wait_seconds;
 } train_parallel;
 
 /* Starts MPI when mpirun (or another MPI launcher) started this process;
