@@ -52,6 +52,21 @@ inline real norm_hsum(const normv v)
 }
 #endif
 
+/* mean(x − K) over a plane, in one fixed order: the forward's shifted mean,
+ * which the backward recomputes bit for bit (x̂ is then exactly the forward's
+ * y, not (x − mean)·rstd from the float32-rounded mean K + dmean, whose
+ * rounding cost 2e−4 in dx on planes with mean 1e3 and spread 1e−2). */
+inline real norm_shifted_mean(__global const real *xp, const uint hw, const real K, const real inv_n)
+{
+    GRAF_KEEP_FP_ORDER
+    const uint nv = hw / NORM_VW, tail = nv * NORM_VW;
+    normv acc = (normv)(REAL_C(0.0));
+    for (uint i = 0; i < nv; ++i) acc += NORM_VLOAD(i, xp) - (normv)(K);
+    real s = REAL_C(0.0);
+    for (uint i = tail; i < hw; ++i) s += xp[i] - K;
+    return (norm_hsum(acc) + s) * inv_n;
+}
+
 /* x, y: [planes][hw]; mean, rstd: [planes]. */
 __kernel void instance_norm_forward(const uint planes, const uint hw, const real eps,
                                     __global const real *x, const ulong x_off,
@@ -68,18 +83,14 @@ __kernel void instance_norm_forward(const uint planes, const uint hw, const real
     const real K = xp[0];
     const real inv_n = REAL_C(1.0) / (real)hw;
 
-    normv acc = (normv)(REAL_C(0.0));
-    for (uint i = 0; i < nv; ++i) acc += NORM_VLOAD(i, xp) - (normv)(K);
-    real s = REAL_C(0.0);
-    for (uint i = tail; i < hw; ++i) s += xp[i] - K;
-    const real dmean = (norm_hsum(acc) + s) * inv_n;
+    const real dmean = norm_shifted_mean(xp, hw, K, inv_n);
 
-    acc = (normv)(REAL_C(0.0));
+    normv acc = (normv)(REAL_C(0.0));
     for (uint i = 0; i < nv; ++i) {
         const normv d = NORM_VLOAD(i, xp) - (normv)(K) - (normv)(dmean);
         acc = fma(d, d, acc);
     }
-    s = REAL_C(0.0);
+    real s = REAL_C(0.0);
     for (uint i = tail; i < hw; ++i) {
         const real d = xp[i] - K - dmean;
         s = fma(d, d, s);
@@ -95,7 +106,10 @@ __kernel void instance_norm_forward(const uint planes, const uint hw, const real
 }
 
 /* dx = rstd * (dy - mean(dy) - xhat * mean(dy * xhat)), xhat = (x - mean) * rstd:
- * torch's gradient of instance_norm with the statistics as functions of x. */
+ * torch's gradient of instance_norm with the statistics as functions of x.
+ * xhat is the forward's ((x − K) − dmean)·rstd, recomputed with the forward's
+ * shift K = x[0] and norm_shifted_mean (one more read of x); `mean` is not
+ * read (it stays in the signature: callers and the second-order pass keep it). */
 __kernel void instance_norm_backward(const uint planes, const uint hw,
                                      __global const real *x, const ulong x_off,
                                      __global const real *mean, const ulong mean_off,
@@ -110,29 +124,30 @@ __kernel void instance_norm_backward(const uint planes, const uint hw,
     __global const real *gp = dy + dy_off + (ulong)p * hw;
     __global real *op = dx + dx_off + (ulong)p * hw;
     const uint nv = hw / NORM_VW, tail = nv * NORM_VW;
-    const real m = mean[mean_off + p], r = rstd[rstd_off + p];
+    const real r = rstd[rstd_off + p];
     const real inv_n = REAL_C(1.0) / (real)hw;
+    const real K = xp[0], dmean = norm_shifted_mean(xp, hw, K, inv_n);
 
     normv sg = (normv)(REAL_C(0.0)), sgx = (normv)(REAL_C(0.0));
     for (uint i = 0; i < nv; ++i) {
         const normv g = NORM_VLOAD(i, gp);
         sg += g;
-        sgx = fma(g, (NORM_VLOAD(i, xp) - (normv)(m)) * (normv)(r), sgx);
+        sgx = fma(g, (NORM_VLOAD(i, xp) - (normv)(K) - (normv)(dmean)) * (normv)(r), sgx);
     }
     real tg = REAL_C(0.0), tgx = REAL_C(0.0);
     for (uint i = tail; i < hw; ++i) {
         tg += gp[i];
-        tgx = fma(gp[i], (xp[i] - m) * r, tgx);
+        tgx = fma(gp[i], (xp[i] - K - dmean) * r, tgx);
     }
     const real mg = (norm_hsum(sg) + tg) * inv_n;
     const real mgx = (norm_hsum(sgx) + tgx) * inv_n;
 
     for (uint i = 0; i < nv; ++i) {
-        const normv xh = (NORM_VLOAD(i, xp) - (normv)(m)) * (normv)(r);
+        const normv xh = (NORM_VLOAD(i, xp) - (normv)(K) - (normv)(dmean)) * (normv)(r);
         NORM_VSTORE((normv)(r) * (NORM_VLOAD(i, gp) - (normv)(mg) - xh * (normv)(mgx)), i, op);
     }
     for (uint i = tail; i < hw; ++i) {
-        const real xh = (xp[i] - m) * r;
+        const real xh = (xp[i] - K - dmean) * r;
         op[i] = r * (gp[i] - mg - xh * mgx);
     }
 }

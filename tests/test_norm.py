@@ -82,11 +82,13 @@ def bounds(x, dy, dtype):
     # g * |mean|: that is what the shift buys on planes whose mean is large
     # against their spread (and what reassociating the shift loses).
     e_y = g * (d + d.mean(dim=2, keepdim=True)) * r + ad * e_r
+    # The backward recomputes the forward's x̂ = ((x − K) − dmean)·rstd (the same
+    # shift, the same sum): its x̂ carries e_y, not the rounded mean's e_xh.
     mg, mgx = dy.mean(dim=2, keepdim=True), (dy * xh).mean(dim=2, keepdim=True)
     e_mg = g * dy.abs().mean(dim=2, keepdim=True)
-    e_mgx = g * (dy.abs() * xh.abs()).mean(dim=2, keepdim=True) + (dy.abs() * e_xh).mean(dim=2, keepdim=True)
+    e_mgx = g * (dy.abs() * xh.abs()).mean(dim=2, keepdim=True) + (dy.abs() * e_y).mean(dim=2, keepdim=True)
     dx = r * (dy - mg - xh * mgx)
-    e_dx = (r * (g * (dy.abs() + mg.abs() + xh.abs() * mgx.abs()) + e_mg + e_xh * mgx.abs()
+    e_dx = (r * (g * (dy.abs() + mg.abs() + xh.abs() * mgx.abs()) + e_mg + e_y * mgx.abs()
                  + xh.abs() * e_mgx) + dx.abs() * e_r / r)
     return {k: 2 * float(v.max()) for k, v in
             (("y", e_xh), ("y_fwd", e_y), ("mean", e_mean), ("rstd", e_r), ("dx", e_dx))}
