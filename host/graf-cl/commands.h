@@ -11,5 +11,6 @@ int cmd_render(int argc, char **argv);
 int cmd_dataset(int argc, char **argv);
 int cmd_train(int argc, char **argv);
 int cmd_sample(int argc, char **argv);
+int cmd_chairs(int argc, char **argv);
 
 #endif

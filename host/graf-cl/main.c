@@ -22,6 +22,7 @@ static const command commands[] = {
     {"dataset", cmd_dataset, "render a chair dataset (Aubry or GRAF layout) from chairs or OBJ meshes"},
     {"train", cmd_train, "train GRAF on an image folder from a GRAF-style YAML config"},
     {"sample", cmd_sample, "GRAF's test grid and rotation/elevation GIFs of a trained generator"},
+    {"chairs", cmd_chairs, "train, sample and evaluate the Learning-to-Generate-Chairs generator"},
 };
 
 static void usage(FILE *out)

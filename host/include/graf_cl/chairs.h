@@ -46,6 +46,7 @@
 
 #include "core.h"
 #include "io.h"
+#include "augment.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -161,6 +162,134 @@ GRAF_API graf_status graf_chairs_loss(graf_chairs *net, const graf_tensor *rgb,
 
 /* The view input [sin el, cos el, sin az, cos az] of angles in degrees. */
 GRAF_API void graf_chairs_view_vector(double elevation_deg, double azimuth_deg, double out[4]);
+
+/* ---------------------------------------------------- data (Aubry layout) */
+/* A folder written by `graf-cl dataset chairs --layout aubry`: every
+ * <model>/renders/image_VVV_pEEE_tAAA_rDDD.png with its mask_… file, models
+ * in sorted folder order (= class index), views in VVV order. The azimuth of
+ * a view is the exact camera angle 360·k/n (k its rank among the model's
+ * views at that elevation; the file's tAAA label is floored). Images are
+ * packed as uint8 RGBA (mask in alpha, what graf_augment_target_u8 reads)
+ * and kept on the device.
+ * Held-out views (validation, the paper's unseen views):
+ *   DEFAULT: view (elevation rank e, azimuth rank k) when (k + 3e) % 8 == 0
+ *            (8 of Aubry's 62 views per chair, spread over both elevations);
+ *   INTERPOLATION: every other azimuth (k odd) at every elevation. */
+typedef enum graf_chairs_split {
+    GRAF_CHAIRS_SPLIT_DEFAULT = 0,
+    GRAF_CHAIRS_SPLIT_INTERPOLATION = 1
+} graf_chairs_split;
+
+typedef struct graf_chairs_data graf_chairs_data;
+
+typedef struct graf_chairs_view {
+    unsigned model;   /* class index */
+    double elevation, azimuth; /* degrees */
+    int heldout;
+} graf_chairs_view;
+
+GRAF_API graf_status graf_chairs_data_open(graf_context *ctx, const char *dir, graf_chairs_split split,
+                                           graf_chairs_data **out, char *err, size_t err_len);
+GRAF_API void graf_chairs_data_release(graf_chairs_data *data);
+GRAF_API size_t graf_chairs_data_classes(const graf_chairs_data *data);
+GRAF_API size_t graf_chairs_data_count(const graf_chairs_data *data);
+GRAF_API size_t graf_chairs_data_side(const graf_chairs_data *data);
+GRAF_API const char *graf_chairs_data_model(const graf_chairs_data *data, size_t model);
+GRAF_API graf_status graf_chairs_data_view(const graf_chairs_data *data, size_t index, graf_chairs_view *out);
+/* Host copy of view `index`: side·side·4 bytes RGBA. */
+GRAF_API const unsigned char *graf_chairs_data_pixels(const graf_chairs_data *data, size_t index);
+
+/* ------------------------------------------------------------ evaluation */
+/* The paper's unseen-view comparison on the data's held-out views, at θ = 0:
+ * the mean per-pixel squared error (over pixels and channels, images in
+ * [0, 1] composited on white with their masks) of the network's rendering,
+ * and of the nearest-neighbour baseline — the training view of the same
+ * chair whose camera direction is closest in angle. */
+typedef struct graf_chairs_eval {
+    size_t views;            /* held-out views scored */
+    double network_error;    /* per-pixel squared error of the network */
+    double neighbour_error;  /* the same for the nearest training view */
+    double heldout_loss;     /* the training loss (graf_chairs_loss total) on them, image mean */
+} graf_chairs_eval;
+
+/* lcfg: the loss the network was trained with (its mask loss decides how the
+ * mask output becomes coverage: as is, or through a sigmoid); background:
+ * the target the RGB output was trained against. batch: images per forward. */
+GRAF_API graf_status graf_chairs_evaluate(graf_chairs *net, const graf_chairs_data *data,
+                                          const graf_chairs_loss_config *lcfg,
+                                          graf_augment_background background, size_t batch,
+                                          graf_chairs_eval *out);
+
+/* ----------------------------------------------------------- training */
+/* One iteration (graf_chairs_trainer_step), all draws keyed by (seed,
+ * iteration, image slot) through Philox, never sequential, so a resumed run
+ * repeats an uninterrupted one bit for bit:
+ *   1. B training views: view index = train[⌊u·n_train⌋], u from Philox
+ *      (key seed, counter {b, iteration, iteration >> 32, 1});
+ *   2. θ: graf_rng_uniform(seed, stream 2, counter 8·B·iteration) [B, 8],
+ *      then graf_augment_theta with the spreads × schedule(iteration);
+ *   3. targets: graf_augment_target_u8 (background as configured), one-hot
+ *      class and view vectors of the drawn views;
+ *   4. forward, graf_chairs_loss, backward, one Adam step (torch's) over the
+ *      flat parameters at the plateau schedule's lr.
+ * graf_chairs_trainer_end_epoch feeds a held-out metric to
+ * ReduceLROnPlateau (torch's semantics; the caller decides when: every
+ * eval_every iterations). A checkpoint holds everything: parameters, Adam's
+ * exp_avg/exp_avg_sq and step, the schedule, the iteration and the config;
+ * graf_chairs_trainer_save writes it atomically. */
+typedef struct graf_chairs_train_config {
+    unsigned size;            /* 64 or 128 */
+    unsigned batch;           /* images per iteration (64) */
+    double lr, beta1, beta2, eps; /* Adam: 5e-4, 0.9, 0.999, 1e-6 */
+    double plateau_factor;    /* 0.5 */
+    int64_t plateau_patience; /* 2 */
+    unsigned eval_every;      /* iterations between held-out evaluations (500) */
+    graf_chairs_loss_config loss;
+    graf_augment_background background; /* the RGB target: black (authors) or white */
+    graf_chairs_split split;
+    double aug_c0, aug_c1, aug_gamma;   /* augmentation ramp (0, 1, 1e-5) */
+    double spread[8];                   /* graf_augment_spreads_default */
+    uint64_t seed;
+} graf_chairs_train_config;
+
+GRAF_API graf_chairs_train_config graf_chairs_train_config_default(void);
+/* Reads a YAML file over *cfg (keys: size, batch, lr, beta1, beta2, eps,
+ * plateau.factor, plateau.patience, eval_every, loss.mask (squared|bce),
+ * loss.lambda, target (black|white), split (default|interpolation),
+ * augment.c0, .c1, .gamma, augment.spread.{dx,dy,angle,zoom,squeeze,
+ * saturation,brightness,hue}, seed); an unknown key or bad value is an
+ * error naming the file, line and key. */
+GRAF_API graf_status graf_chairs_train_config_load(const char *path, graf_chairs_train_config *cfg,
+                                                   char *err, size_t err_len);
+/* The config a training checkpoint was written with. */
+GRAF_API graf_status graf_chairs_train_config_from_checkpoint(const char *path, graf_chairs_train_config *cfg,
+                                                              char *err, size_t err_len);
+GRAF_API graf_status graf_chairs_train_config_validate(const graf_chairs_train_config *cfg, char *err,
+                                                       size_t err_len);
+
+typedef struct graf_chairs_trainer graf_chairs_trainer;
+
+/* A fresh run: the network for data's classes, He-initialised from cfg.seed. */
+GRAF_API graf_status graf_chairs_trainer_create(graf_context *ctx, const graf_chairs_train_config *cfg,
+                                                const graf_chairs_data *data, graf_chairs_trainer **out,
+                                                char *err, size_t err_len);
+GRAF_API void graf_chairs_trainer_release(graf_chairs_trainer *t);
+GRAF_API graf_status graf_chairs_trainer_step(graf_chairs_trainer *t, graf_chairs_loss_value *loss);
+GRAF_API graf_status graf_chairs_trainer_end_epoch(graf_chairs_trainer *t, double heldout_metric,
+                                                   int *reduced);
+GRAF_API graf_chairs *graf_chairs_trainer_network(graf_chairs_trainer *t);
+GRAF_API const graf_chairs_train_config *graf_chairs_trainer_config(const graf_chairs_trainer *t);
+GRAF_API uint64_t graf_chairs_trainer_iteration(const graf_chairs_trainer *t);
+GRAF_API double graf_chairs_trainer_lr(const graf_chairs_trainer *t);
+/* The whole state, atomically (chairs.* plus adam.*, metadata format
+ * "graf_cl.chairs/1", iteration, schedule, config). Blocks. */
+GRAF_API graf_status graf_chairs_trainer_save(graf_chairs_trainer *t, const char *path, char *err,
+                                              size_t err_len);
+/* Restores a checkpoint written by _save: the run continues exactly where
+ * it stopped (the checkpoint's config replaces t's; its classes must match
+ * the data's). Blocks. */
+GRAF_API graf_status graf_chairs_trainer_resume(graf_chairs_trainer *t, const char *path, char *err,
+                                                size_t err_len);
 
 #ifdef __cplusplus
 }

@@ -83,4 +83,24 @@ graf_status ch_reserve(graf_chairs *n, size_t B);
 /* Refreshes the transposed FC weights when stale. */
 graf_status ch_refresh_wt(graf_chairs *n);
 
+/* The config as the YAML a checkpoint stores, and back (train_config.c). */
+graf_status ch_train_config_text(const graf_chairs_train_config *c, char **out);
+graf_status ch_train_config_parse(const char *text, const char *name, graf_chairs_train_config *c, char *err,
+                                  size_t len);
+
+typedef struct ch_view {
+    unsigned model, elevation, azimuth_index, elevation_index;
+    double azimuth;  /* exact: 360·k / views at this elevation */
+    int heldout;
+} ch_view;
+
+struct graf_chairs_data {
+    graf_chairs_split split;
+    size_t classes, count, cap, side, n_heldout;
+    char **model_names;
+    ch_view *views;
+    unsigned char *host; /* [count, side, side, 4] RGBA, mask in alpha */
+    cl_mem images;       /* the same on the device */
+};
+
 #endif
