@@ -20,6 +20,7 @@ c_tests = [
   'test_image_folder',
   'test_generator',
   'test_train_config',
+  'test_train_shard',
   'test_image_anim',
 ]
 foreach name : c_tests
