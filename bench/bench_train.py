@@ -12,8 +12,8 @@ configs/chairs_small.yaml as the README's main job trains it.
 Ours: `graf-cl train CONFIG --iterations W+N --set training.print_every=1`
 in its own process on a chairs dataset (`graf-cl dataset chairs --layout
 graf`); the time of an iteration is log.jsonl's step_seconds (the trainer's
-wall time of graf_trainer_step, kernel builds of the first iterations
-excluded by the W warm-up iterations). Peak memory: the process's maximum
+wall time of graf_trainer_step with --profile on, kernel builds of the first
+iterations excluded by the W warm-up iterations). Peak memory: the process's maximum
 resident set (os.wait4), which includes the PoCL runtime and its compiled
 kernels.
 
@@ -24,8 +24,10 @@ the whole batch's rays in one graph (GRAF's chunk = 1024·B rays), latents
 concatenated to every point, autograd (R1 by create_graph), no
 preallocation; its own process (so its peak resident set is its own), the
 same config (read back from our checkpoint's resolved config) and dataset.
-Per-phase seconds: real patches, D step (incl. the fakes' render), G step,
-EMA + schedules.
+Per phase (the trainer's phases, graf_cl/trainer.h; ours from `--profile`,
+which drains the queue between phases): real, d_real, r1, d_render, d_fake,
+d_update, g_render, g_d, g_backward, g_update (torch's g_backward is one
+autograd call through D and G).
 
 Blocks alternate ours / torch; a row is the median over blocks of each
 block's median iteration. ratio = ours / torch (below 1: we are faster).
@@ -51,7 +53,7 @@ GRAF_SHAPES = ["training.batch_size=8", "ray_sampler.N_samples=1024", "nerf.N_sa
                "ray_sampler.max_scale=1", "ray_sampler.scale_anneal=0.0025", "data.near=7.5", "data.far=12.5",
                "data.radius=10", "training.model_average_beta=0.999"]
 SHAPES = {"graf": ("configs/chairs_small.yaml", GRAF_SHAPES, 64), "small": ("configs/chairs_small.yaml", [], 32)}
-PHASES = ("real", "d_step", "g_step", "ema_schedules")
+PHASES = ("real", "d_real", "r1", "d_render", "d_fake", "d_update", "g_render", "g_d", "g_backward", "g_update")
 
 
 # ------------------------------------------------------------------ processes
@@ -68,7 +70,8 @@ def run_measured(args, env=None):
 
 def ours(exe, config, sets, data, iterations, warmup, workdir):
     out = os.path.join(workdir, f"out_{time.time_ns()}")
-    args = [exe, "train", os.path.join(ROOT, config), "--iterations", str(warmup + iterations), "--out", out]
+    args = [exe, "train", os.path.join(ROOT, config), "--iterations", str(warmup + iterations), "--out", out,
+            "--profile"]
     for s in sets + [f"data.datadir={data}", "training.print_every=1", "training.sample_every=1000000",
                      "training.save_every=1000000", "training.backup_every=1000000"]:
         args += ["--set", s]
@@ -76,8 +79,9 @@ def ours(exe, config, sets, data, iterations, warmup, workdir):
     if rc:
         raise SystemExit(f"graf-cl train failed ({rc}): {err[-2000:]}")
     log = [json.loads(line) for line in open(os.path.join(out, "log.jsonl")) if line.strip()]
-    steps = [e["step_seconds"] for e in log if e["iteration"] >= warmup]
-    return {"seconds": steps, "rss": rss, "out": out}
+    timed = [e for e in log if e["iteration"] >= warmup]
+    phases = {p: statistics.median(e["phases"][p] for e in timed) for p in PHASES}
+    return {"seconds": [e["step_seconds"] for e in timed], "phases": phases, "rss": rss, "out": out}
 
 
 def torch_worker_run(cfg_json, data, iterations, warmup, threads):
@@ -190,45 +194,54 @@ def torch_graf(cfg, data, iterations, warmup, threads):
     times, phases = [], {p: [] for p in PHASES}
     perm, pos = torch.randperm(len(images)), 0
     for it in range(warmup + iterations):
-        t0 = time.perf_counter()
+        marks = [time.perf_counter()]
+        mark = lambda: marks.append(time.perf_counter())
         if pos + B > len(images):
             perm, pos = torch.randperm(len(images)), 0
         x = images[perm[pos:pos + B]]
         pos += B
         x_real = torch.cat([F.grid_sample(x[b:b + 1], g[None], mode="bilinear", align_corners=True)
                             for b, g in enumerate(patch_grid(it))]).permute(0, 2, 3, 1).reshape(-1, 3)
-        t1 = time.perf_counter()
+        mark()  # real
         noise_d = raw_std * (1 - min(max(it - 1, 0), 4999) / 5000) if it else raw_std
         d_opt.zero_grad()
         x_real.requires_grad_()
         d_real = d_forward(x_real)
         bce(d_real, 1.0).backward(retain_graph=True)
+        mark()  # d_real
         grad = torch.autograd.grad(d_real.sum(), x_real, create_graph=True)[0]
         (reg * grad.pow(2).view(grad.size(0), -1).sum(1).mean()).backward()
+        mark()  # r1
         with torch.no_grad():
             x_fake = generate(noise_d, it)
+        mark()  # d_render
         x_fake.requires_grad_()
         bce(d_forward(x_fake), 0.0).backward()
+        mark()  # d_fake
         d_opt.step()
-        t2 = time.perf_counter()
+        mark()  # d_update
         for p in D.parameters():
             p.requires_grad_(False)
         g_opt.zero_grad()
-        bce(d_forward(generate(raw_std * (1 - min(it, 4999) / 5000), it)), 1.0).backward()
+        x_gen = generate(raw_std * (1 - min(it, 4999) / 5000), it)
+        mark()  # g_render (forward, building the graph)
+        g_loss = bce(d_forward(x_gen), 1.0)
+        mark()  # g_d (D forward and the loss; its backward is inside g_backward)
+        g_loss.backward()
+        mark()  # g_backward (D's and G's backward: one autograd call)
         g_opt.step()
         for p in D.parameters():
             p.requires_grad_(True)
-        t3 = time.perf_counter()
         with torch.no_grad():
             for pt, p in zip(G_test.parameters(), G.parameters()):
                 pt.copy_(beta * pt + (1 - beta) * p)
         g_sched.step()
         d_sched.step()
-        t4 = time.perf_counter()
+        mark()  # g_update
         if it >= warmup:
-            times.append(t4 - t0)
-            for p, dt in zip(PHASES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
-                phases[p].append(dt)
+            times.append(marks[-1] - marks[0])
+            for p, a, b in zip(PHASES, marks[:-1], marks[1:]):
+                phases[p].append(b - a)
     print(json.dumps({"seconds": times, "phases": {p: statistics.median(v) for p, v in phases.items()}}))
 
 
@@ -271,14 +284,20 @@ def main():
                       f"torch {statistics.median(t['seconds']):.3f} s", flush=True)
             ours_s = statistics.median(statistics.median(o["seconds"]) for o in ours_b)
             torch_s = statistics.median(statistics.median(t["seconds"]) for t in torch_b)
-            phases = {p: statistics.median(t["phases"][p] for t in torch_b) for p in PHASES}
+            phases = {who: {p: statistics.median(r["phases"][p] for r in runs) for p in PHASES}
+                      for who, runs in (("ours", ours_b), ("torch", torch_b))}
             rows.append((name, ours_s, torch_s, max(o["rss"] for o in ours_b), max(t["rss"] for t in torch_b), phases))
     print(f"\n| shapes | ours s/it | torch s/it | ratio | ours peak RSS MiB | torch peak RSS MiB |")
     print("|---|---|---|---|---|---|")
     for name, o, t, ro, rt, _ in rows:
         print(f"| {name} | {o:.3f} | {t:.3f} | {o / t:.2f}x | {ro:.0f} | {rt:.0f} |")
-    print("\ntorch per phase (s): " + "; ".join(
-        f"{name}: " + ", ".join(f"{p} {v:.3f}" for p, v in ph.items()) for name, *_, ph in rows))
+    for name, *_, ph in rows:
+        print(f"\n{name}, seconds per phase (ours drains its queue between phases; torch's g_backward is one "
+              "autograd call through D and G, its g_d only D's forward and the loss):")
+        print("| phase | ours | torch | ratio |\n|---|---|---|---|")
+        for p in PHASES:
+            o, t = ph["ours"][p], ph["torch"][p]
+            print(f"| {p} | {o:.3f} | {t:.3f} | {o / t if t else float('nan'):.2f}x |")
 
 
 if __name__ == "__main__":

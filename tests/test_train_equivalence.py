@@ -15,7 +15,8 @@ The bound, per tensor (derived, then stated in each failure):
 * Gradients are not in the trace; what a float32 implementation may deviate
   by is bounded by e = 1e-4·max|g64| (the project's float32 gradient bar,
   norm-wise) + 4·max|g32 − g64|, where g32 is the same replay run in float32
-  torch on the same inputs. The second term is the measured conditioning of
+  torch on the same inputs (0 where both replays give exactly 0: a unit dead
+  at every point has no term to round). The second term is the measured conditioning of
   that gradient on these inputs (PE frequencies up to 2^(L−1) amplifying the
   points' rounding, sums Gᵀ·X that cancel, R1's double backward): any float32
   implementation deviates by about as much (libgraf_cl measured 0.8–1.0×
@@ -111,8 +112,11 @@ def _max(a):
 
 
 def grad_slack(g64, g32):
-    """e: what a float32 gradient may deviate by (the module docstring)."""
-    return 1e-4 * _max(g64) + 4 * _max(g32 - g64)
+    """e: what a float32 gradient may deviate by (the module docstring),
+    element-wise; 0 where both replays give exactly 0 (a unit whose ReLU is
+    off at every point: no term to round, in any precision)."""
+    e = torch.full_like(g64, 1e-4 * _max(g64) + 4 * _max(g32 - g64))
+    return torch.where((g64 == 0) & (g32 == 0), torch.zeros_like(e), e)
 
 
 def _update(g, sq_prev):
@@ -128,7 +132,8 @@ def rmsprop_bounds(p_prev, sq_prev, g64, e, lr):
     g2_min = torch.where((lo <= 0) & (hi >= 0), torch.zeros_like(lo), torch.minimum(lo * lo, hi * hi))
     sq_lo, sq_hi = ALPHA * sq_prev + (1 - ALPHA) * g2_min, ALPHA * sq_prev + (1 - ALPHA) * g2_max
     slack = 2 * EPS32 * torch.maximum(p_lo.abs(), p_hi.abs()) + 8 * EPS32 * lr * torch.maximum(u_lo.abs(), u_hi.abs())
-    return p_lo - slack, p_hi + slack, sq_lo * (1 - 4 * EPS32), sq_hi * (1 + 4 * EPS32), (lo <= 0) & (hi >= 0)
+    return (p_lo - slack, p_hi + slack, sq_lo * (1 - 4 * EPS32), sq_hi * (1 + 4 * EPS32),
+            (lo <= 0) & (hi >= 0) & (e > 0))
 
 
 def _outside(got, lo, hi):
@@ -175,7 +180,7 @@ def compare_iteration(prev, cur, draws, setup, tag):
                     "them either way)")
     rep = Report(tag)
     lr = {"generator.": float(draws["lr.g"]), "discriminator.": float(draws["lr.d"])}
-    undetermined = total = 0
+    undetermined = total = zeros = 0
     worst_und = (0.0, "")
     for prefix, opt in (("generator.", "g_optimizer"), ("discriminator.", "d_optimizer")):
         names = [k for k in r64.grads if k.startswith(prefix)]
@@ -190,6 +195,7 @@ def compare_iteration(prev, cur, draws, setup, tag):
             undetermined += int(und.sum())
             total += und.numel()
             worst_und = max(worst_und, (float(und.double().mean()), key))
+            zeros += int((e == 0).sum())
             if prefix == "generator." and setup.ema:
                 ema = "generator_test." + key[len(prefix):]
                 lo = setup.beta * prev[ema] + (1 - setup.beta) * p_lo
@@ -208,7 +214,8 @@ def compare_iteration(prev, cur, draws, setup, tag):
     rep.lines.append("losses C / torch64: " + ", ".join(f"{k[5:]} {losses[k]:.6g} / {float(r64.losses[k]):.6g}"
                                                       for k in losses))
     rep.lines.append(f"{undetermined} of {total} parameters have a gradient within its float32 bound of 0 "
-                     f"(update sign undetermined; most in {worst_und[1]}: {100 * worst_und[0]:.1f} %)")
+                     f"(update sign undetermined; most in {worst_und[1]}: {100 * worst_und[0]:.1f} %); "
+                     f"{zeros} with an exactly-zero gradient held exactly")
     assert set(cur) >= set(r64.state), f"{tag}: state lacks {sorted(set(r64.state) - set(cur))[:5]}"
     return rep
 
