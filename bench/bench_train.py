@@ -4,6 +4,7 @@ torch float32 GRAF iteration, in the same run (issue 10's benchmark).
 
     ninja -C build && python bench/bench_train.py [--shapes graf,small]
         [--iterations 4] [--warmup 2] [--blocks 2] [--threads N (torch)]
+        [--pocl-threads N (ours: POCL_MAX_PTHREAD_COUNT)]
 
 Shapes: "graf" = GRAF's defaults (8×256 generator, B 8, 32² patches, 64
 samples, multires 10, ndf 64, z 128+128; images 64²), "small" =
@@ -57,28 +58,48 @@ PHASES = ("real", "d_real", "r1", "d_render", "d_fake", "d_update", "g_render", 
 
 
 # ------------------------------------------------------------------ processes
-def run_measured(args, env=None):
-    """(returncode, stdout, stderr, peak RSS MiB) of a child process."""
+def run_measured(args, env=None, done=None):
+    """(returncode, stdout, stderr, peak RSS MiB) of a child process. done():
+    polled each second; once true the child is killed (what it would still
+    do is not measured) and returncode is 0."""
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         p = subprocess.Popen(args, stdout=out, stderr=err, cwd=ROOT, env=env)
-        _, status, usage = os.wait4(p.pid, 0)
+        killed = False
+        while done is not None:
+            pid, status, usage = os.wait4(p.pid, os.WNOHANG)
+            if pid:
+                break
+            if done():
+                p.kill()
+                killed = True
+                break
+            time.sleep(1)
+        if done is None or killed:
+            _, status, usage = os.wait4(p.pid, 0)
+        if killed:
+            status = 0
         p.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
         err.seek(0)
         return p.returncode, out.read(), err.read(), usage.ru_maxrss / 1024
 
 
-def ours(exe, config, sets, data, iterations, warmup, workdir):
+def ours(exe, config, sets, data, iterations, warmup, workdir, pocl_threads=None):
     out = os.path.join(workdir, f"out_{time.time_ns()}")
     args = [exe, "train", os.path.join(ROOT, config), "--iterations", str(warmup + iterations), "--out", out,
             "--profile"]
     for s in sets + [f"data.datadir={data}", "training.print_every=1", "training.sample_every=1000000",
                      "training.save_every=1000000", "training.backup_every=1000000"]:
         args += ["--set", s]
-    rc, _, err, rss = run_measured(args)
+    env = dict(os.environ, **({"POCL_MAX_PTHREAD_COUNT": str(pocl_threads)} if pocl_threads else {}))
+    log_path = os.path.join(out, "log.jsonl")
+
+    def finished():  # the timed iterations are logged: the end-of-run checkpoint and test grid are not timed
+        return os.path.exists(log_path) and sum(1 for _ in open(log_path)) >= warmup + iterations
+    rc, _, err, rss = run_measured(args, env, finished)
     if rc:
         raise SystemExit(f"graf-cl train failed ({rc}): {err[-2000:]}")
-    log = [json.loads(line) for line in open(os.path.join(out, "log.jsonl")) if line.strip()]
+    log = [json.loads(line) for line in open(log_path) if line.strip()]
     timed = [e for e in log if e["iteration"] >= warmup]
     phases = {p: statistics.median(e["phases"][p] for e in timed) for p in PHASES}
     return {"seconds": [e["step_seconds"] for e in timed], "phases": phases, "rss": rss, "out": out}
@@ -253,6 +274,7 @@ def main():
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--blocks", type=int, default=2)
     ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument("--pocl-threads", type=int, help="POCL_MAX_PTHREAD_COUNT for ours (default: PoCL's, all cores)")
     ap.add_argument("--models", type=int, default=4, help="chair models in the benchmark dataset")
     ap.add_argument("--torch-worker")
     ap.add_argument("--data")
@@ -262,7 +284,8 @@ def main():
     from safetensors import safe_open
     exe = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build")), "graf-cl")
     print(f"# {platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load {os.getloadavg()[0]:.1f}")
+          f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load {os.getloadavg()[0]:.1f}, torch threads "
+          f"{a.threads}, PoCL threads {a.pocl_threads or 'default'}")
     rows = []
     with tempfile.TemporaryDirectory() as work:
         for name in a.shapes.split(","):
@@ -272,11 +295,18 @@ def main():
                 subprocess.run([exe, "dataset", "chairs", "--out", data, "--models", str(a.models), "--size", str(size),
                                 "--layout", "graf"], check=True, capture_output=True, cwd=ROOT)
             images = os.path.join(data, "images")
-            ours_b, torch_b = [], []
+            ours_b, torch_b, cfg = [], [], None
             for blk in range(a.blocks):
-                o = ours(exe, config, sets, images, a.iterations, a.warmup, work)
-                with safe_open(os.path.join(o["out"], "model.safetensors"), "np") as f:
-                    cfg = json.loads(f.metadata()["config"])
+                o = ours(exe, config, sets, images, a.iterations, a.warmup, work, a.pocl_threads)
+                if cfg is None:  # the resolved config, from a 0-iteration run's checkpoint (killed before its grid)
+                    probe = os.path.join(work, f"cfg_{name}")
+                    model = os.path.join(probe, "model.safetensors")
+                    args = [exe, "train", os.path.join(ROOT, config), "--iterations", "0", "--out", probe]
+                    for s in sets + [f"data.datadir={images}"]:
+                        args += ["--set", s]
+                    run_measured(args, done=lambda: os.path.exists(model))
+                    with safe_open(model, "np") as f:
+                        cfg = json.loads(f.metadata()["config"])
                 t = torch_worker_run(json.dumps(cfg), images, a.iterations, a.warmup, a.threads)
                 ours_b.append(o)
                 torch_b.append(t)
@@ -291,6 +321,7 @@ def main():
     print("|---|---|---|---|---|---|")
     for name, o, t, ro, rt, _ in rows:
         print(f"| {name} | {o:.3f} | {t:.3f} | {o / t:.2f}x | {ro:.0f} | {rt:.0f} |")
+    print(f"# load at the end {os.getloadavg()[0]:.1f}")
     for name, *_, ph in rows:
         print(f"\n{name}, seconds per phase (ours drains its queue between phases; torch's g_backward is one "
               "autograd call through D and G, its g_d only D's forward and the loss):")

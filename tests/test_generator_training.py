@@ -32,20 +32,15 @@ from safetensors.torch import save_file
 import graf_torch as gt
 import graf_train_torch as gtt
 import pygraf_cl.rng as rng
+from oracle import build_path
 
 MULTIRES = 4
 PE_X = 3 + 6 * MULTIRES
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STREAM_JITTER, STREAM_NOISE = 1, 2  # generator_internal.h's GEN_STREAM_JITTER / GEN_STREAM_NOISE
 
 
 def _probe():
-    exe = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build")), "tests", "generator_probe")
-    if not os.path.exists(exe):
-        if os.environ.get("CI") or os.environ.get("GRAF_CL_BUILD_DIR"):
-            pytest.fail(f"generator_probe not built at {exe}")
-        pytest.skip(f"generator_probe not built at {exe} (build with meson first)")
-    return exe
+    return build_path("tests", "generator_probe")
 
 
 # (mode, white background, radius range): GRAF's mode with a fixed radius; the

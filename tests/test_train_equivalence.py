@@ -60,21 +60,19 @@ import torch.nn.functional as F
 
 import graf_train_torch as gtt
 import pygraf_cl.rng as rng
+from oracle import build_path, skip_unless_ci
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EPS32 = float(np.finfo(np.float32).eps)
 ALPHA, EPS = gtt.RMSPROP_ALPHA, gtt.RMSPROP_EPS
-IN_CI = bool(os.environ.get("CI") or os.environ.get("GRAF_CL_BUILD_DIR"))
 
 
 # ------------------------------------------------------------------ running
 def _graf_cl():
-    exe = os.path.join(os.environ.get("GRAF_CL_BUILD_DIR", os.path.join(ROOT, "build")), "graf-cl")
-    if not os.path.exists(exe):
-        (pytest.fail if IN_CI else pytest.skip)(f"graf-cl not built at {exe}")
+    exe = build_path("graf-cl")
     r = subprocess.run([exe, "train", "--help"], capture_output=True, text=True)
-    if "unknown command" in (r.stdout + r.stderr).lower() or "train" not in (r.stdout + r.stderr):
-        (pytest.fail if IN_CI else pytest.skip)("graf-cl train not built")
+    if "unknown command" in (r.stdout + r.stderr).lower():
+        skip_unless_ci("graf-cl train not built")
     return exe
 
 
@@ -364,7 +362,9 @@ def test_replay_at_grafs_shapes(tmp_path, queue):
     sets = ["training.batch_size=8", "ray_sampler.N_samples=1024", "nerf.N_samples=64", "nerf.netdepth=8",
             "nerf.netwidth=256", "discriminator.ndf=64", "nerf.multires=10", "nerf.multires_views=4",
             "z_dist.dim=256", "z_dist.dim_appearance=128", f"training.seed={seed}"]
-    trace, data = traced_run(tmp_path, 64, 1, 1, sets)
+    # images 32² (GRAF: 64² and up; the iteration does not depend on it): the end-of-run test grid
+    # (8 × 4 full images at 8×256, 64 samples) then costs about one iteration, not four
+    trace, data = traced_run(tmp_path, 32, 1, 1, sets)
     prev, cur, draws, meta = load_iteration(trace, 1)
     cfg = gtt.config_from(meta)
     check_draws(queue, draws, cfg, meta, 0, data)
