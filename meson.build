@@ -101,6 +101,7 @@ graf_cl_sources = files(
   'host/src/ops/sampling.c',
   'host/src/ops/compositing.c',
   'host/src/ops/mlp.c',
+  'host/src/ops/linear_tuning.c',
   'host/src/schedule.c',
   'host/src/ops/rng.c',
   'host/src/ops/poses.c',

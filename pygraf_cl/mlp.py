@@ -15,6 +15,7 @@ import pyopencl.array as cla
 
 from .options import BuildOptions
 from .program import get_kernel, round_up
+from .tuning import OPS, LinearTuning, default_tuning, device_tuning, row_for  # noqa: F401
 
 CHUNK_ROWS = 4096     # GRAF_LINEAR_CHUNK_ROWS
 BIAS_SEG_ROWS = 1024  # as host/src/ops/mlp.c
@@ -25,34 +26,8 @@ ACCUMULATE, RELU, BIAS, IMG_BIAS, MASK_OUT = 1, 2, 4, 8, 16  # kernel flag bits
 _u64, _u32 = np.uint64, np.uint32
 
 
-@dataclass(frozen=True)
-class LinearTuning:
-    """Register tile (tile_m rows × tile_n columns per work-item) and work-group
-    (wg_x column tiles × wg_y row tiles). Zero fields take the defaults."""
-    tile_m: int = 0
-    tile_n: int = 0
-    wg_x: int = 0
-    wg_y: int = 0
-
-
-OPS = ("forward", "backward_input", "backward_weight")
-
-
-def default_tuning(op, dtype, cols):
-    """As graf_linear_default_tuning: what `op` uses for `cols` output columns
-    of its GEMM when no tuning is given (see graf_cl/mlp.h for the measurements)."""
-    if op not in OPS:
-        raise ValueError(f"op must be one of {OPS}, got {op!r}")
-    wide = np.dtype(dtype) == np.float64
-    if cols <= 4:
-        return LinearTuning(8, 4, 1, 32 if op == "backward_weight" else 16)
-    if op == "backward_weight":
-        return LinearTuning(8, 16, 16, 16) if wide else LinearTuning(8, 32, 8, 32)
-    return LinearTuning(8, 16 if wide else 32, 8, 4)
-
-
-def _resolve(op, dtype, cols, tuning):
-    t = default_tuning(op, dtype, cols)
+def _resolve(op, queue, dtype, cols, tuning):
+    t = device_tuning(queue.device, op, dtype, cols)
     if tuning is not None:
         t = LinearTuning(tuning.tile_m or t.tile_m, tuning.tile_n or t.tile_n,
                          tuning.wg_x or t.wg_x, tuning.wg_y or t.wg_y)
@@ -164,7 +139,7 @@ def linear_forward(x, wt, b=None, img_bias=None, rows_per_image=None, relu=False
             raise ValueError(f"'img_bias' is {list(img_bias.shape)}, needs [>= {need}, {N}]")
         flags |= IMG_BIAS
         rpi = rows_per_image
-    t, o = _resolve("forward", x.dtype, N, tuning)
+    t, o = _resolve("forward", x.queue, x.dtype, N, tuning)
     k = get_kernel(x.context, "mlp", "linear_forward", o)
     _launch_tiled(k, x.queue, t, M, N, 1,
                   (_u64(M), _u64(N), _u64(K), _u32(flags), *xb, *wb, *bb, *ib, _u64(rpi), *yb))
@@ -204,7 +179,7 @@ def linear_backward_input(dy, w, y=None, x_mask=None, relu=False, accumulate=Fal
         _shape(x_mask, "x_mask", M, K)
         mb = _mat(x_mask, "x_mask", dy.dtype)
         flags |= MASK_OUT
-    t, o = _resolve("backward_input", dy.dtype, K, tuning)
+    t, o = _resolve("backward_input", dy.queue, dy.dtype, K, tuning)
     k = get_kernel(dy.context, "mlp", "linear_backward_input", o)
     _launch_tiled(k, dy.queue, t, M, K, 1,
                   (_u64(M), _u64(N), _u64(K), _u32(flags), *db_, *yb, *wb, *mb, *ob))
@@ -291,7 +266,7 @@ def linear_backward_weight(dy, x=None, y=None, relu=False, dw=None, db=None, d_i
     rl = RELU if relu else 0
 
     if dw is not None:
-        t, o = _resolve("backward_weight", dt, N, tuning)
+        t, o = _resolve("backward_weight", q, dt, N, tuning)
         chunks = max(1, -(-M // CHUNK_ROWS))
         k = get_kernel(dy.context, "mlp", "linear_backward_weight", o)
         _launch_tiled(k, q, t, K, N, chunks, (_u64(M), _u64(N), _u64(K), _u32(rl), _u64(CHUNK_ROWS),

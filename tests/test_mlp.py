@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 
 import pygraf_cl.mlp as mlp
+import pygraf_cl.tuning as tuning
 from oracle import TOLERANCES
 
 DTYPES = (np.float32, np.float64)
@@ -143,17 +144,22 @@ def test_linear_forward_every_flag_combination(oracle, flags):
     _forward_check(oracle, np.float32, 33, 63, 128, relu, bias, img, acc, strided, 5)
 
 
-# Tile/work-group settings: default-like, small, wide, odd, and the 1×1 scalar path.
+# Tile/work-group settings: the AVX-512 row, small, wide, odd, the 1×1 scalar
+# path, and the AVX2 row's forward and backward-weight tilings. float64 runs
+# the first two, the scalar path and the AVX2 ones (TUNINGS_F64).
 TUNINGS = [mlp.LinearTuning(8, 32, 8, 4), mlp.LinearTuning(4, 16, 4, 2),
            mlp.LinearTuning(6, 64, 4, 4), mlp.LinearTuning(3, 8, 16, 1),
-           mlp.LinearTuning(1, 1, 1, 1)]
+           mlp.LinearTuning(1, 1, 1, 1), mlp.LinearTuning(6, 16, 8, 4),
+           mlp.LinearTuning(6, 16, 16, 43)]
+TUNINGS_F64 = TUNINGS[:2] + TUNINGS[4:5] + [mlp.LinearTuning(6, 8, 8, 4),
+                                            mlp.LinearTuning(6, 8, 32, 43)]
 
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
 def test_linear_forward_tunings_agree_bitwise(oracle, dtype):
     """Each output is one fma chain in k order whatever the tiling, so every
     tuning gives the same bits (and each one equals torch)."""
-    tunings = TUNINGS if dtype == np.float32 else TUNINGS[:2] + TUNINGS[4:]
+    tunings = TUNINGS if dtype == np.float32 else TUNINGS_F64
     for shape in ((65, 191, 200), (33, 63, 3)):
         got, inputs = [], None
         for t in tunings:
@@ -240,7 +246,7 @@ def test_linear_backward_input(oracle, case, dtype):
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
 def test_linear_backward_input_tunings_agree_bitwise(oracle, dtype):
-    tunings = TUNINGS if dtype == np.float32 else TUNINGS[:2] + TUNINGS[4:]
+    tunings = TUNINGS if dtype == np.float32 else TUNINGS_F64
     for shape in ((65, 256, 191), (33, 3, 63)):
         got, inputs = [], None
         for t in tunings:
@@ -338,7 +344,7 @@ def test_linear_backward_weight(oracle, case, dtype):
 @pytest.mark.parametrize("dtype", DTYPES, ids=ids_dtype)
 def test_linear_backward_weight_tunings_agree_bitwise(oracle, dtype):
     """Chunks are fixed (CHUNK_ROWS), not set by the tiling: same bits for every tuning."""
-    tunings = TUNINGS if dtype == np.float32 else TUNINGS[:2] + TUNINGS[4:]
+    tunings = TUNINGS if dtype == np.float32 else TUNINGS_F64
     for shape in ((4200, 63, 200), (65, 191, 3)):
         got, inputs = [], None
         for t in tunings:
@@ -347,6 +353,80 @@ def test_linear_backward_weight_tunings_agree_bitwise(oracle, dtype):
                                             inputs=inputs)
         for t, g in zip(tunings[1:], got[1:]):
             assert all(np.array_equal(a, b) for a, b in zip(g, got[0])), f"{t} differs at {shape}"
+
+
+# ------------------------------------------------------------ tuning table
+
+def _c_table():
+    """The rows of host/src/ops/linear_tuning.c, parsed from its source."""
+    import os
+    import re
+    src = open(os.path.join(os.path.dirname(__file__), "..", "host", "src", "ops",
+                            "linear_tuning.c")).read()
+    body = src[src.index("table[] = {"):src.index("};", src.index("table[] = {"))]
+    rows = []
+    for m in re.finditer(r'\{"([\w-]+)", (\w+), (NULL|"[^"]*"), (\d+),(.*?)\}\}\}', body, re.S):
+        name, dtype_, vendor, width, rest = m.groups()
+        tiles = [tuple(map(int, t)) for t in re.findall(r"T\((\d+), (\d+), (\d+), (\d+)\)", rest)]
+        rows.append((name, dtype_, None if vendor == "NULL" else vendor.strip('"'), int(width),
+                     tiles))
+    return rows
+
+
+def test_tuning_table_mirrors_the_c_table():
+    c_rows = _c_table()
+    assert [r[0] for r in c_rows] == list(tuning.ROW_NAMES)
+    types = {"0": 0, "CL_DEVICE_TYPE_CPU": cl.device_type.CPU, "CL_DEVICE_TYPE_GPU": cl.device_type.GPU}
+    for (name, dev_type, vendor, width, tiles), row in zip(c_rows, tuning.TABLE):
+        assert (types[dev_type], vendor, width) == (row.device_type, row.vendor, row.vector_width), name
+        py = [tuple(vars(t).values()) for per_op in row.ops for t in per_op]
+        assert py == tiles, f"row {name}: C {tiles} vs Python {py}"
+
+
+def test_tuning_rows_by_device(queue, monkeypatch):
+    match = tuning.match
+    CPU, GPU = cl.device_type.CPU, cl.device_type.GPU
+    assert match(CPU, "AuthenticAMD", 8).name == "cpu-avx2"
+    assert match(CPU, "GenuineIntel", 16).name == "cpu-avx512"
+    assert match(GPU, "NVIDIA Corporation", 1).name == "gpu"
+    assert match(CPU, "x", 4).name == "default"
+    assert match(cl.device_type.ACCELERATOR, "x", 8).name == "default"
+    monkeypatch.delenv("GRAF_CL_LINEAR_TUNING", raising=False)
+    dev = queue.device
+    row = mlp.row_for(dev)
+    assert row is match(dev.type, dev.vendor, dev.native_vector_width_float)
+    assert mlp.device_tuning(dev, "forward", np.float32, 256) == row.ops[0][0]
+    assert mlp.device_tuning(dev, "backward_weight", np.float64, 256) == row.ops[2][1]
+    assert mlp.device_tuning(dev, "forward", np.float32, 3).tile_n == 4  # narrow heads
+    monkeypatch.setenv("GRAF_CL_LINEAR_TUNING", "gpu")
+    assert mlp.row_for(dev).name == "gpu"
+    monkeypatch.setenv("GRAF_CL_LINEAR_TUNING", "5x8,4x2")
+    assert mlp.device_tuning(dev, "backward_input", np.float32, 256) == mlp.LinearTuning(5, 8, 4, 2)
+    for bad in ("avx9", "5x8", "0x8,4x2", "5x65,1x1"):
+        monkeypatch.setenv("GRAF_CL_LINEAR_TUNING", bad)
+        with pytest.raises(ValueError, match=f"GRAF_CL_LINEAR_TUNING='{bad}'"):
+            mlp.device_tuning(dev, "forward", np.float32, 256)
+
+
+def test_linear_results_repeat_bitwise(oracle):
+    """Same inputs, same bits, run after run (the trainer's determinism rests on
+    it): each op three times with the device's default tiling."""
+    rng = np.random.default_rng(oracle.seed)
+    q = oracle.queue
+    M, K, N = 4500, 191, 256
+    x = cla.to_device(q, np.maximum(rng.standard_normal((M, K)), 0).astype(np.float32))
+    w = cla.to_device(q, rng.standard_normal((N, K)).astype(np.float32))
+    g = cla.to_device(q, rng.standard_normal((M, N)).astype(np.float32))
+    wt = mlp.linear_transpose(w)
+    runs = []
+    for _ in range(3):
+        y = mlp.linear_forward(x, wt, relu=True).get()
+        dx = mlp.linear_backward_input(g, w, x_mask=x).get()
+        dw, db, _ = mlp.linear_backward_weight(g, x=x, dw=cla.empty(q, (N, K), np.float32),
+                                               db=cla.empty(q, (N,), np.float32))
+        runs.append((y, dx, dw.get(), db.get()))
+    for r in runs[1:]:
+        assert all(np.array_equal(a, b) for a, b in zip(r, runs[0]))
 
 
 # -------------------------------------------------------------- hard cases
@@ -411,7 +491,7 @@ def test_wrappers_reject_bad_arguments(queue):
         mlp.linear_backward_weight(z(2, 4), outputs=("dW",))
     with pytest.raises(ValueError, match="'scratch' needs"):
         mlp.linear_backward_weight(z(2, 4), x=z(2, 5), scratch=z(3))
-    with pytest.raises(ValueError, match="tile 8x65"):
+    with pytest.raises(ValueError, match=r"tile \d+x65"):
         mlp.linear_forward(z(2, 5), wt, tuning=mlp.LinearTuning(tile_n=65))
 
 

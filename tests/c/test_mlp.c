@@ -5,6 +5,7 @@
 #include "check.h"
 
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 /* A row-major [rows, ld] buffer of floats; the operand is the column slice
@@ -238,11 +239,54 @@ static void test_bad_arguments(graf_context *ctx)
     release(&room);
 }
 
+/* The tuning table: rows by device properties, the context's row, and the
+ * GRAF_CL_LINEAR_TUNING override (a bad value fails the op, naming it). */
+static void test_tuning_table(graf_context *ctx)
+{
+    CHECK(!strcmp(graf_linear_tuning_match(CL_DEVICE_TYPE_CPU, "AuthenticAMD", 8)->name, "cpu-avx2"));
+    CHECK(!strcmp(graf_linear_tuning_match(CL_DEVICE_TYPE_CPU, "GenuineIntel", 16)->name,
+                  "cpu-avx512"));
+    CHECK(!strcmp(graf_linear_tuning_match(CL_DEVICE_TYPE_GPU, "NVIDIA", 1)->name, "gpu"));
+    CHECK(!strcmp(graf_linear_tuning_match(CL_DEVICE_TYPE_CPU, "x", 4)->name, "default"));
+    size_t rows = 0;
+    const graf_linear_tuning_row *table = graf_linear_tuning_table(&rows);
+    CHECK(rows >= 2 && !strcmp(table[rows - 1].name, "default"));
+
+    unsetenv("GRAF_CL_LINEAR_TUNING");
+    const graf_linear_tuning_row *row = NULL;
+    CHECK_STATUS(graf_linear_tuning_row_for(ctx, &row), GRAF_SUCCESS);
+    CHECK(row != NULL);
+    graf_linear_tuning t;
+    CHECK_STATUS(graf_linear_device_tuning(ctx, GRAF_LINEAR_OP_BACKWARD_WEIGHT, GRAF_DTYPE_FLOAT32,
+                                           256, &t),
+                 GRAF_SUCCESS);
+    CHECK(t.tile_m == row->op[2][0].tile_m && t.tile_n == row->op[2][0].tile_n &&
+          t.wg_y == row->op[2][0].wg_y);
+    CHECK_STATUS(graf_linear_device_tuning(ctx, GRAF_LINEAR_OP_FORWARD, GRAF_DTYPE_FLOAT32, 3, &t),
+                 GRAF_SUCCESS);
+    CHECK(t.tile_n == 4);
+
+    setenv("GRAF_CL_LINEAR_TUNING", "gpu", 1);
+    CHECK_STATUS(graf_linear_tuning_row_for(ctx, &row), GRAF_SUCCESS);
+    CHECK(!strcmp(row->name, "gpu"));
+    setenv("GRAF_CL_LINEAR_TUNING", "5x8,4x2", 1);
+    CHECK_STATUS(graf_linear_device_tuning(ctx, GRAF_LINEAR_OP_BACKWARD_INPUT, GRAF_DTYPE_FLOAT32,
+                                           256, &t),
+                 GRAF_SUCCESS);
+    CHECK(t.tile_m == 5 && t.tile_n == 8 && t.wg_x == 4 && t.wg_y == 2);
+    setenv("GRAF_CL_LINEAR_TUNING", "avx9", 1);
+    CHECK_STATUS(graf_linear_device_tuning(ctx, GRAF_LINEAR_OP_FORWARD, GRAF_DTYPE_FLOAT32, 256, &t),
+                 GRAF_ERROR_INVALID_ARGUMENT);
+    CHECK(strstr(graf_context_last_error(ctx), "GRAF_CL_LINEAR_TUNING='avx9'") != NULL);
+    unsetenv("GRAF_CL_LINEAR_TUNING");
+}
+
 int main(void)
 {
     graf_context *ctx = test_context_or_skip();
     test_forward_backward(ctx);
     test_bad_arguments(ctx);
+    test_tuning_table(ctx);
     graf_context_release(ctx);
     return check_report("test_mlp");
 }

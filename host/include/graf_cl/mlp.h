@@ -35,7 +35,7 @@
  * outputs per work-item and a work-group of wg_x × wg_y work-items (wg_x
  * along output columns). Each distinct tuning is a separate build (a few
  * seconds on PoCL, once per context and kernel cache). NULL or zero fields
- * take the op's defaults (graf_linear_default_tuning). tile_m, tile_n ≤ 64;
+ * take the device's row of the tuning table (graf_linear_device_tuning). tile_m, tile_n ≤ 64;
  * wg_x·wg_y must not exceed the device's work-group limit.
  */
 #ifndef GRAF_CL_MLP_H
@@ -60,12 +60,43 @@ typedef enum graf_linear_op {
     GRAF_LINEAR_OP_BACKWARD_WEIGHT = 2
 } graf_linear_op;
 
-/* The tuning an op uses when none is given, for `cols` output columns of its
- * GEMM (forward: N; backward_input: K; backward_weight: N). Measured on PoCL
- * 3.1 / AVX-512 (docs/performance.md): forward and backward_input 8×32 tiles
- * (float64 8×16) in 8×4 work-groups; backward_weight the same tiles in
- * work-groups of 256 (8×32; float64 16×16) that cover a 256×256 dW. Narrow
- * outputs (cols ≤ 4: the density and colour heads) get a 4-wide tile. */
+/* The tuning table. Which tiling is fast depends on the device: on a CPU the
+ * register tile's accumulators must fit the vector register file (AVX2: 6×16
+ * floats in 12 of its 16 ymm registers; AVX-512: 8×32 in 16 of 32 zmm), a GPU
+ * wants small per-item tiles. So the ops pick a row of a small table by the
+ * device's type, vendor and native float vector width
+ * (CL_DEVICE_NATIVE_VECTOR_WIDTH_FLOAT); the first matching row wins and the
+ * last row, "default", matches every device. Rows (host/src/ops/linear_tuning.c,
+ * measurements in docs/performance.md):
+ *   cpu-avx512  CPU, width 16    cpu-avx2  CPU, width 8
+ *   gpu         any GPU (unmeasured)       default  anything else
+ * Environment override, for experiments: GRAF_CL_LINEAR_TUNING = a row name,
+ * or "TMxTN,WXxWY" for every op (tile TM×TN, work-group WX×WY). A bad value
+ * makes the ops fail with GRAF_ERROR_INVALID_ARGUMENT naming it. */
+typedef struct graf_linear_tuning_row {
+    const char *name;
+    unsigned device_type;    /* CL_DEVICE_TYPE_* bits, 0: any            */
+    const char *vendor;      /* substring of CL_DEVICE_VENDOR, NULL: any */
+    unsigned vector_width;   /* native float vector width, 0: any        */
+    graf_linear_tuning op[3][2]; /* [graf_linear_op][float32, float64]   */
+} graf_linear_tuning_row;
+
+GRAF_API const graf_linear_tuning_row *graf_linear_tuning_table(size_t *count);
+/* The first row matching these device properties (never NULL). */
+GRAF_API const graf_linear_tuning_row *graf_linear_tuning_match(unsigned device_type,
+                                                                const char *vendor,
+                                                                unsigned vector_width);
+/* The row the ops use on ctx's device, after GRAF_CL_LINEAR_TUNING. */
+GRAF_API graf_status graf_linear_tuning_row_for(graf_context *ctx,
+                                                const graf_linear_tuning_row **row);
+/* What `op` uses on ctx's device for `cols` output columns of its GEMM
+ * (forward: N; backward_input: K; backward_weight: N) when no tuning is
+ * given. Narrow outputs (cols ≤ 4: the density and colour heads) get a
+ * 4-wide tile whatever the row. */
+GRAF_API graf_status graf_linear_device_tuning(graf_context *ctx, graf_linear_op op,
+                                               graf_dtype dtype, size_t cols,
+                                               graf_linear_tuning *out);
+/* The same from the "default" row, for no particular device. */
 GRAF_API graf_linear_tuning graf_linear_default_tuning(graf_linear_op op, graf_dtype dtype,
                                                        size_t cols);
 

@@ -21,26 +21,12 @@ typedef struct mat {
 
 static size_t ceil_div(size_t a, size_t b) { return a / b + (a % b != 0); }
 
-graf_linear_tuning graf_linear_default_tuning(graf_linear_op op, graf_dtype dtype, size_t cols)
-{
-    const int wide = dtype == GRAF_DTYPE_FLOAT64;
-    graf_linear_tuning t = {8, wide ? 16 : 32, 8, 4};
-    if (cols <= 4) { /* the 1- and 3-wide heads: a 32-wide tile would gather clamped columns */
-        t.tile_n = 4;
-        t.wg_x = 1;
-        t.wg_y = op == GRAF_LINEAR_OP_BACKWARD_WEIGHT ? 32 : 16;
-    } else if (op == GRAF_LINEAR_OP_BACKWARD_WEIGHT) { /* one group covers a 256×256 dW */
-        t.wg_x = wide ? 16 : 8;
-        t.wg_y = wide ? 16 : 32;
-    }
-    return t;
-}
-
 static graf_status resolve_tuning(graf_context *ctx, const char *op, graf_linear_op which,
                                   graf_dtype dtype, size_t cols, const graf_linear_tuning *user,
                                   graf_build_options *o, graf_linear_tuning *t)
 {
-    *t = graf_linear_default_tuning(which, dtype, cols);
+    graf_status st = graf_linear_device_tuning(ctx, which, dtype, cols, t);
+    if (st) return st;
     if (user) {
         if (user->tile_m) t->tile_m = user->tile_m;
         if (user->tile_n) t->tile_n = user->tile_n;
