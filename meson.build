@@ -87,6 +87,7 @@ graf_cl_sources = files(
   'host/src/io/image_resize.cpp',
   'host/src/models/generator.c',
   'host/src/models/generator_forward.c',
+  'host/src/models/generator_early_stop.c',
   'host/src/models/generator_config.c',
   'host/src/models/discriminator.c',
   'host/src/models/discriminator_config.c',

@@ -4,6 +4,7 @@
  *   --fov DEG --near N --far F --samples K [--importance M]
  *   [--white-bkgd | --no-white-bkgd] [--config CFG.yaml] --out OUT.npy
  *   [--depth D.npy] [--acc A.npy] [--png DIR] [--chunk RAYS] [--fast-math]
+ *   [--early-stop EPS] [--repeats N]
  *
  * Z: float32 [B, z_dim]; P: float32 [B, 3, 4] or [B, 4, 4] camera-to-world.
  * Z must be finite and each pose's rotation orthonormal (within 1e-3).
@@ -12,7 +13,11 @@
  * generator_fine.*) when the checkpoint has one, as GRAF does; otherwise the
  * coarse network serves both passes and the summary says so.
  * Uses generator_test.* (the averaged generator) when present, else
- * generator.*; the network's shape comes from the tensors. Deterministic. */
+ * generator.*; the network's shape comes from the tensors. Deterministic.
+ * --early-stop EPS: early ray termination (graf_generator_config's
+ * early_stop_transmittance; each pixel within EPS of the full render).
+ * --repeats N: renders N times and reports the median and range of the
+ * times (benchmarks: bench/bench_quality.py). */
 #include "commands.h"
 #include "graf_cl.h"
 
@@ -28,8 +33,8 @@
 
 typedef struct render_args {
     const char *checkpoint, *z, *poses, *config, *out, *depth, *acc, *png;
-    long size, samples, importance, chunk;
-    double fov, near, far;
+    long size, samples, importance, chunk, repeats;
+    double fov, near, far, early_stop;
     int white; /* -1: from config / default */
     int fast_math; /* graf_context_set_fast_math: native exp/log, relaxed maths */
     int have_size, have_fov, have_near, have_far, have_samples, have_importance;
@@ -93,6 +98,12 @@ static int parse_args(int argc, char **argv, render_args *a)
         else if (!strcmp(f, "--samples")) { rc = parse_long(f, v, 1, 4096, &a->samples); a->have_samples = 1; }
         else if (!strcmp(f, "--importance")) { rc = parse_long(f, v, 0, 4096, &a->importance); a->have_importance = 1; }
         else if (!strcmp(f, "--chunk")) rc = parse_long(f, v, 1, 1 << 20, &a->chunk);
+        else if (!strcmp(f, "--repeats")) rc = parse_long(f, v, 1, 1000, &a->repeats);
+        else if (!strcmp(f, "--early-stop")) {
+            rc = parse_double(f, v, &a->early_stop);
+            if (!rc && !(a->early_stop >= 0 && a->early_stop < 1))
+                rc = fail("--early-stop expects a transmittance in [0, 1) (0: off), got '%s'", v);
+        }
         else if (!strcmp(f, "--fov")) { rc = parse_double(f, v, &a->fov); a->have_fov = 1; }
         else if (!strcmp(f, "--near")) { rc = parse_double(f, v, &a->near); a->have_near = 1; }
         else if (!strcmp(f, "--far")) { rc = parse_double(f, v, &a->far); a->have_far = 1; }
@@ -236,7 +247,9 @@ int cmd_render(int argc, char **argv)
         printf("usage: graf-cl render --checkpoint C.safetensors --z Z.npy --poses P.npy --size S --fov DEG\n"
                "       --near N --far F --samples K [--importance M] [--white-bkgd | --no-white-bkgd]\n"
                "       [--config CFG.yaml] --out OUT.npy [--depth D.npy] [--acc A.npy] [--png DIR] [--chunk RAYS]\n"
-               "       [--fast-math]   (every kernel built with fast math: docs/accuracy-vs-time.md)\n");
+               "       [--fast-math]   (every kernel built with fast math: docs/accuracy-vs-time.md)\n"
+               "       [--early-stop EPS]   (stop rays once transmittance < EPS: pixels within EPS)\n"
+               "       [--repeats N]   (render N times, report median and range of the times)\n");
         return 0;
     }
     render_args a;
@@ -295,6 +308,7 @@ int cmd_render(int argc, char **argv)
     cfg.far = a.far;
     if (a.white >= 0) cfg.white_background = a.white;
     if (a.chunk) cfg.chunk_rays = (size_t)a.chunk;
+    cfg.early_stop_transmittance = a.early_stop;
     if (graf_generator_config_validate(&cfg, err, sizeof err)) { rc = fail("%s", err); goto done; }
 
     graf_status s = graf_context_create_default(NULL, &ctx);
@@ -327,12 +341,17 @@ int cmd_render(int argc, char **argv)
     if (!rgb || (a.depth && !depth) || (a.acc && !acc)) { rc = fail("out of host memory for %zu pixels", n); goto done; }
     double focal = (double)S / 2.0 / tan(a.fov * 3.14159265358979323846 / 360.0);
     struct timespec t0, t1;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
-    if ((s = graf_generator_render(g, (const float *)z.tensor.data, c2w, B, S, focal, rgb, depth, acc))) {
-        rc = fail("rendering failed: %s", graf_context_last_error(ctx));
-        goto done;
+    long repeats = a.repeats ? a.repeats : 1;
+    double times[1000];
+    for (long r = 0; r < repeats; ++r) {
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        if ((s = graf_generator_render(g, (const float *)z.tensor.data, c2w, B, S, focal, rgb, depth, acc))) {
+            rc = fail("rendering failed: %s", graf_context_last_error(ctx));
+            goto done;
+        }
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        times[r] = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
     }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
     size_t shape[4] = {B, S, S, 3};
     if (graf_npy_save(a.out, GRAF_FILE_F32, 4, shape, rgb, err, sizeof err)) { rc = fail("--out: %s", err); goto done; }
     if (depth && graf_npy_save(a.depth, GRAF_FILE_F32, 3, shape, depth, err, sizeof err)) { rc = fail("--depth: %s", err); goto done; }
@@ -343,6 +362,22 @@ int cmd_render(int argc, char **argv)
            B, S, S, cfg.n_samples, cfg.n_importance,
            (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec), prefix, cfg.chunk_rays,
            peak_mib());
+    if (repeats > 1) {
+        for (long i = 1; i < repeats; ++i) /* insertion sort: a few dozen times at most */
+            for (long j = i; j > 0 && times[j] < times[j - 1]; --j) {
+                double t = times[j];
+                times[j] = times[j - 1];
+                times[j - 1] = t;
+            }
+        double median = repeats % 2 ? times[repeats / 2] : 0.5 * (times[repeats / 2 - 1] + times[repeats / 2]);
+        printf("render times over %ld repeats: median %.6f s, min %.6f s, max %.6f s\n", repeats, median, times[0],
+               times[repeats - 1]);
+    }
+    size_t evaluated, total;
+    graf_generator_points_evaluated(g, &evaluated, &total);
+    if (cfg.early_stop_transmittance > 0)
+        printf("early stop at transmittance %g: the MLP evaluated %zu of %zu points (%.1f%%)\n",
+               cfg.early_stop_transmittance, evaluated, total, 100.0 * (double)evaluated / (double)(total ? total : 1));
     if (cfg.n_importance)
         printf(g_fine ? "fine pass: %s\n" : "fine pass: the coarse network %s (the checkpoint has no generator_fine)\n",
                g_fine ? fine_prefix : prefix);

@@ -56,7 +56,19 @@ typedef struct graf_generator_config {
     int white_background;    /* rgb += 1 − acc */
     int stable_compositing;  /* log-space transmittance instead of GRAF's cumprod */
     size_t chunk_rays;       /* rays per MLP pass (1024): bounds memory */
+    /* Early ray termination, rendering only (graf_generator_render and the
+     * deterministic forward): rays are marched in blocks of
+     * GRAF_EARLY_STOP_BLOCK samples, and once a ray's transmittance is below
+     * ε its remaining samples are not evaluated by the MLP (they count as
+     * empty space). Each pixel then differs from the full render by at most
+     * the weight it neglects, < ε in rgb and acc, < ε·far in depth. With
+     * n_importance > 0 the coarse pass runs in full (the fine depths come from
+     * its weights) and the fine pass stops early. 0 (the default): off,
+     * today's passes unchanged. */
+    double early_stop_transmittance;
 } graf_generator_config;
+
+#define GRAF_EARLY_STOP_BLOCK 16 /* samples per ray between termination checks */
 
 GRAF_API graf_generator_config graf_generator_config_default(void);
 
@@ -99,6 +111,10 @@ GRAF_API graf_status graf_generator_save(graf_generator *g, graf_safetensors_wri
 GRAF_API graf_status graf_generator_render(graf_generator *g, const float *z, const float *c2w,
                                            size_t batch, size_t size, double focal, float *rgb,
                                            float *depth, float *acc);
+
+/* Points the last forward or render evaluated with the MLP (both passes),
+ * and how many a render without early termination evaluates. */
+GRAF_API graf_status graf_generator_points_evaluated(const graf_generator *g, size_t *evaluated, size_t *total);
 
 /* NeRF's fine network: with n_importance > 0 the hierarchical pass runs
  * `fine` on the merged samples, as GRAF does for checkpoints trained with

@@ -49,6 +49,8 @@ graf_status graf_generator_config_validate(const graf_generator_config *c, char 
         BAD("generator: need 0 < near < far, got near %g, far %g", c->near, c->far);
     if (!(c->radius_max >= 0) || !isfinite(c->radius_max)) BAD("generator: radius_max must be ≥ 0");
     if (c->chunk_rays < 1) BAD("generator: chunk_rays must be ≥ 1");
+    if (!(c->early_stop_transmittance >= 0 && c->early_stop_transmittance < 1))
+        BAD("generator: early_stop_transmittance %g not in [0, 1) (0: off)", c->early_stop_transmittance);
 #undef BAD
     return GRAF_SUCCESS;
 }

@@ -136,10 +136,7 @@ static graf_status prepare_batch(graf_generator *g, const graf_generator_batch *
     return GRAF_SUCCESS;
 }
 
-/* Where a chunk sits: image b, rays [r0, r0 + R) of that image. */
-typedef struct chunk {
-    size_t b, r0, R, rays;
-} chunk;
+typedef gen_chunk chunk; /* image b, rays [r0, r0 + R) of that image */
 
 static graf_tensor rays_by_samples(cl_mem buf, size_t R, size_t Ns, size_t width)
 {
@@ -156,8 +153,8 @@ static graf_tensor rays_by_samples(cl_mem buf, size_t R, size_t Ns, size_t width
  * of ping-ponging two. */
 static graf_status chunk_mlp(graf_generator *g, const graf_generator_batch *bt, const chunk *c, size_t Ns, int keep);
 
-/* Stratified samples of the chunk's rays, then the MLP on them. */
-static graf_status chunk_forward(graf_generator *g, const graf_generator_batch *bt, const chunk *c, int keep)
+/* Stratified samples of the chunk's rays: z_vals, pts and viewdirs. */
+static graf_status chunk_sample(graf_generator *g, const graf_generator_batch *bt, const chunk *c)
 {
     const graf_generator_config *cfg = &g->cfg;
     size_t N = cfg->n_samples, R = c->R;
@@ -168,7 +165,14 @@ static graf_status chunk_forward(graf_generator *g, const graf_generator_batch *
     if (bt->perturb) CHECK_ST(graf_rng_uniform(g->ctx, bt->seed, GEN_STREAM_JITTER, bt->counter + ray0 * N, &u, NULL));
     CHECK_ST(graf_sample_stratified(g->ctx, NULL, cfg->near, cfg->far, cfg->lindisp, cfg->radius_max, &ro, &rd,
                                     bt->perturb ? &u : NULL, &zv, &pts, &dirs, NULL));
-    return chunk_mlp(g, bt, c, N, keep);
+    return GRAF_SUCCESS;
+}
+
+/* Stratified samples of the chunk's rays, then the MLP on them. */
+static graf_status chunk_forward(graf_generator *g, const graf_generator_batch *bt, const chunk *c, int keep)
+{
+    CHECK_ST(chunk_sample(g, bt, c));
+    return chunk_mlp(g, bt, c, g->cfg.n_samples, keep);
 }
 
 static graf_status chunk_mlp(graf_generator *g, const graf_generator_batch *bt, const chunk *c, size_t Ns, int keep)
@@ -280,6 +284,7 @@ static graf_status chunk_importance(graf_generator *g, const graf_generator_batc
                                          R * 3 * sizeof(float), 0, NULL, NULL);
         if (err != CL_SUCCESS) return graf_fail(g->ctx, (graf_status)err, "generator: copying view directions");
     }
+    if (g->cfg.early_stop_transmittance > 0) return GRAF_SUCCESS; /* the MLP runs in blocks: gen_early_stop_chunk */
     return chunk_mlp(net, bt, c, Nt, 0);
 }
 
@@ -307,22 +312,41 @@ static graf_status forward_all(graf_generator *g, const graf_generator_batch *bt
                          "generator: hierarchical sampling (n_importance %u) is implemented for deterministic rendering "
                          "only (no jitter, no noise); GRAF trains with n_importance 0",
                          g->cfg.n_importance);
+    int early_stop = g->cfg.early_stop_transmittance > 0;
+    if (early_stop && (bt->perturb || bt->noise_std > 0))
+        return graf_fail(g->ctx, GRAF_ERROR_UNSUPPORTED,
+                         "generator: early_stop_transmittance %g is for deterministic rendering only (no jitter, no "
+                         "noise); set it to 0 for training",
+                         g->cfg.early_stop_transmittance);
     size_t rays = bt->K * bt->K;
     CHECK_ST(check_rgb(g, bt, rgb, "rgb", B, rays));
     CHECK_ST(prepare_batch(g, bt, B));
     graf_generator *net = g->cfg.n_importance && g->fine_net ? g->fine_net : g; /* the fine pass's network */
     if (net != g) CHECK_ST(prepare_batch(net, bt, B));                  /* its own latent biases */
+    size_t N = g->cfg.n_samples, Nt = N + g->cfg.n_importance;
+    g->points_evaluated = 0;
+    g->points_total = B * rays * (g->cfg.n_importance ? N + Nt : N);
     for (size_t b = 0; b < B; ++b)
         for (size_t r0 = 0; r0 < rays; r0 += g->cfg.chunk_rays) {
             chunk c = {b, r0, rays - r0 < g->cfg.chunk_rays ? rays - r0 : g->cfg.chunk_rays, rays};
+            if (early_stop && !g->cfg.n_importance) { /* gen_early_stop_chunk counts what it evaluates */
+                CHECK_ST(chunk_sample(g, bt, &c));
+                CHECK_ST(gen_early_stop_chunk(g, g, bt, &c, rgb, with_maps, N, g->z_vals));
+                continue;
+            }
             CHECK_ST(chunk_forward(g, bt, &c, 0));
+            g->points_evaluated += c.R * N;
             if (g->cfg.n_importance) {
-                CHECK_ST(chunk_composite(g, bt, &c, rgb, 0, g->cfg.n_samples, g->z_vals, 1, g->raw));
+                CHECK_ST(chunk_composite(g, bt, &c, rgb, 0, N, g->z_vals, 1, g->raw));
                 CHECK_ST(chunk_importance(g, bt, &c, net));
-                CHECK_ST(chunk_composite(g, bt, &c, rgb, with_maps, g->cfg.n_samples + g->cfg.n_importance, g->z_all, 0,
-                                         net->raw));
+                if (early_stop) {
+                    CHECK_ST(gen_early_stop_chunk(g, net, bt, &c, rgb, with_maps, Nt, g->z_all));
+                    continue;
+                }
+                g->points_evaluated += c.R * Nt;
+                CHECK_ST(chunk_composite(g, bt, &c, rgb, with_maps, Nt, g->z_all, 0, net->raw));
             } else {
-                CHECK_ST(chunk_composite(g, bt, &c, rgb, with_maps, g->cfg.n_samples, g->z_vals, 0, g->raw));
+                CHECK_ST(chunk_composite(g, bt, &c, rgb, with_maps, N, g->z_vals, 0, g->raw));
             }
         }
     return GRAF_SUCCESS;
@@ -428,6 +452,10 @@ graf_status graf_generator_backward(graf_generator *g, const graf_generator_batc
         return graf_fail(g->ctx, GRAF_ERROR_UNSUPPORTED,
                          "generator_backward: hierarchical sampling (n_importance %u) has no backward; GRAF trains with 0",
                          g->cfg.n_importance);
+    if (g->cfg.early_stop_transmittance > 0)
+        return graf_fail(g->ctx, GRAF_ERROR_UNSUPPORTED,
+                         "generator_backward: early_stop_transmittance %g has no backward; set it to 0 for training",
+                         g->cfg.early_stop_transmittance);
     size_t rays = bt->K * bt->K, W = g->cfg.width, WV = g->cfg.width_views;
     CHECK_ST(check_rgb(g, bt, d_rgb, "d_rgb", B, rays));
     CHECK_ST(prepare_batch(g, bt, B));
@@ -519,5 +547,24 @@ graf_status graf_generator_set_fine(graf_generator *g, graf_generator *fine)
                              a->n_samples, a->n_importance, a->chunk_rays, b->n_samples, b->n_importance, b->chunk_rays);
     }
     g->fine_net = fine;
+    return GRAF_SUCCESS;
+}
+
+graf_status gen_chunk_mlp(graf_generator *net, const graf_generator_batch *bt, const gen_chunk *c, size_t Ns)
+{
+    return chunk_mlp(net, bt, c, Ns, 0);
+}
+
+graf_status gen_chunk_composite(graf_generator *g, const graf_generator_batch *bt, const gen_chunk *c,
+                                const graf_tensor *rgb_all, int with_maps, size_t Ns, cl_mem zbuf, cl_mem raw_buf)
+{
+    return chunk_composite(g, bt, c, rgb_all, with_maps, Ns, zbuf, 0, raw_buf);
+}
+
+graf_status graf_generator_points_evaluated(const graf_generator *g, size_t *evaluated, size_t *total)
+{
+    if (!g) return graf_fail(NULL, GRAF_ERROR_NULL_HANDLE, "generator_points_evaluated: generator is NULL");
+    if (evaluated) *evaluated = g->points_evaluated;
+    if (total) *total = g->points_total;
     return GRAF_SUCCESS;
 }

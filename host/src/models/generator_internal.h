@@ -51,7 +51,26 @@ struct graf_generator {
     /* NeRF's fine network for the hierarchical pass (graf_generator_set_fine;
      * not owned), or NULL: this network serves both passes. */
     graf_generator *fine_net;
+
+    /* MLP points of the last forward: evaluated, and without early stop */
+    size_t points_evaluated, points_total;
 };
+
+/* Where a chunk sits: image b, rays [r0, r0 + R) of that image. */
+typedef struct gen_chunk {
+    size_t b, r0, R, rays;
+} gen_chunk;
+
+/* generator_forward.c's chunk passes, for generator_early_stop.c: the MLP on
+ * net->pts [R·Ns, 3] and net->viewdirs [R, 3] into net->raw; compositing raw_buf
+ * [R, Ns, 4] at depths zbuf into the chunk's rows of rgb_all (and the maps). */
+graf_status gen_chunk_mlp(graf_generator *net, const graf_generator_batch *bt, const gen_chunk *c, size_t Ns);
+graf_status gen_chunk_composite(graf_generator *g, const graf_generator_batch *bt, const gen_chunk *c,
+                                const graf_tensor *rgb_all, int with_maps, size_t Ns, cl_mem zbuf, cl_mem raw_buf);
+/* generator_early_stop.c: the MLP over net->pts [R, Ns, 3] (depths zbuf) in
+ * blocks, dropping rays whose transmittance fell below ε, then compositing. */
+graf_status gen_early_stop_chunk(graf_generator *g, graf_generator *net, const graf_generator_batch *bt,
+                                 const gen_chunk *c, const graf_tensor *rgb_all, int with_maps, size_t Ns, cl_mem zbuf);
 
 graf_tensor gen_mat(cl_mem buf, size_t off_elems, size_t rows, size_t cols, size_t ld);
 graf_tensor gen_vec(cl_mem buf, size_t off_elems, size_t n);
