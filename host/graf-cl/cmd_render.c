@@ -16,8 +16,8 @@
  * generator.*; the network's shape comes from the tensors. Deterministic.
  * --early-stop EPS: early ray termination (graf_generator_config's
  * early_stop_transmittance; each pixel within EPS of the full render).
- * --repeats N: renders N times and reports the median and range of the
- * times (benchmarks: bench/bench_quality.py). */
+ * --repeats N: renders once untimed (warm-up), then N times, and reports
+ * the median and range of the N times (benchmarks: bench/bench_quality.py). */
 #include "commands.h"
 #include "graf_cl.h"
 
@@ -249,7 +249,7 @@ int cmd_render(int argc, char **argv)
                "       [--config CFG.yaml] --out OUT.npy [--depth D.npy] [--acc A.npy] [--png DIR] [--chunk RAYS]\n"
                "       [--fast-math]   (every kernel built with fast math: docs/accuracy-vs-time.md)\n"
                "       [--early-stop EPS]   (stop rays once transmittance < EPS: pixels within EPS)\n"
-               "       [--repeats N]   (render N times, report median and range of the times)\n");
+               "       [--repeats N]   (a warm-up, then N timed renders: median and range)\n");
         return 0;
     }
     render_args a;
@@ -343,14 +343,15 @@ int cmd_render(int argc, char **argv)
     struct timespec t0, t1;
     long repeats = a.repeats ? a.repeats : 1;
     double times[1000];
-    for (long r = 0; r < repeats; ++r) {
+    /* With --repeats, an untimed warm-up render first: kernel builds (or PoCL's cache) stay out of the times. */
+    for (long r = repeats > 1 ? -1 : 0; r < repeats; ++r) {
         clock_gettime(CLOCK_MONOTONIC, &t0);
         if ((s = graf_generator_render(g, (const float *)z.tensor.data, c2w, B, S, focal, rgb, depth, acc))) {
             rc = fail("rendering failed: %s", graf_context_last_error(ctx));
             goto done;
         }
         clock_gettime(CLOCK_MONOTONIC, &t1);
-        times[r] = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+        if (r >= 0) times[r] = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
     }
     size_t shape[4] = {B, S, S, 3};
     if (graf_npy_save(a.out, GRAF_FILE_F32, 4, shape, rgb, err, sizeof err)) { rc = fail("--out: %s", err); goto done; }
