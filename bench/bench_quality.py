@@ -25,7 +25,9 @@ Grid: coarse {8, 16, 24, 32, 64, 128, 256} × ε {0, 1e−4, 1e−3, 1e−2} wit
 importance, and coarse {8, 16, 32, 64} × importance {16, 32, 64, 128} ×
 ε {0, 1e−3}; --full takes the whole product. Writes quality.json, the plots
 psnr_vs_time.png (Pareto front marked, the defaults marked) and
-error_vs_samples.png to --out, and the tables as markdown to --markdown.
+error_vs_samples.png to --out (docs/images/quality, where
+docs/accuracy-vs-time.md shows them), and the tables as markdown to
+--markdown. docs/accuracy-vs-time.md's run: --size 16 --images 2 --repeats 2.
 """
 import argparse
 import json
@@ -226,7 +228,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=20261217)
     ap.add_argument("--full", action="store_true", help="the whole coarse × importance × ε product")
-    ap.add_argument("--out", default=os.path.join(ROOT, "bench", "quality"))
+    ap.add_argument("--out", default=os.path.join(ROOT, "docs", "images", "quality"))
     ap.add_argument("--markdown", default=None)
     args = ap.parse_args()
     if not os.path.exists(args.checkpoint):
