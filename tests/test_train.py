@@ -232,6 +232,11 @@ def test_bad_input_gives_named_errors(chairs, tmp_path):
     (corrupt / "a.png").write_bytes(b"\x89PNG\r\n\x1a\nnot really")
     r = _train(str(corrupt), tmp_path / "o6", "--iterations", "1", check=False)
     assert r.returncode == 2 and "a.png" in r.stderr, r.stderr
+    fifo_dir = tmp_path / "fifo"
+    fifo_dir.mkdir()
+    os.mkfifo(fifo_dir / "b.png")  # would block the decoder if it were opened
+    r = _train(str(fifo_dir / "b.png"), tmp_path / "o7", "--iterations", "1", check=False)
+    assert r.returncode == 2 and "b.png" in r.stderr, r.stderr
     bad = tmp_path / "bad_ckpt"
     bad.mkdir()
     (bad / "model.safetensors").write_bytes(b"\x08\x00\x00\x00\x00\x00\x00\x00{}      ")

@@ -431,7 +431,7 @@ static int train_loop(train_args *args, graf_train_config *cfgp, train_parallel 
     if (tty && lead) fputc('\n', stderr);
     if (rc == 0 && lead) {
         if (graf_trainer_save(r.t, model, err, sizeof err)) rc = fail(1, "%s", err);
-        else if (write_test_grid(r.ctx, r.t, &cfg, out, graf_trainer_iteration(r.t), err, sizeof err))
+        else if (cfg.sample_every > 0 && write_test_grid(r.ctx, r.t, &cfg, out, graf_trainer_iteration(r.t), err, sizeof err))
             rc = fail(1, "%s", err);
         else
             fprintf(stderr, "graf-cl train: %lld iterations; %s%s\n", (long long)graf_trainer_iteration(r.t), model,

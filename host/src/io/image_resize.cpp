@@ -17,6 +17,10 @@
 #include <string>
 #include <vector>
 
+extern "C" {
+#include "files.h"
+}
+
 extern "C" graf_status graf_fail(graf_context *ctx, graf_status status, const char *fmt, ...);
 
 namespace {
@@ -53,7 +57,11 @@ struct FilterDeleter {
 graf_status decode_rgb(const std::string &path, unsigned center_crop, std::vector<float> &rgb, int &w,
                        int &h, std::string &why)
 {
-    // Missing or unreadable files are I/O errors; the rest is the decoder's word.
+    // Missing, unreadable or non-regular files (a FIFO would block the
+    // decoder) are I/O errors; the rest is the decoder's word.
+    char regular_err[512];
+    graf_status regular = graf_io_check_regular(path.c_str(), regular_err, sizeof regular_err);
+    if (regular != GRAF_SUCCESS) return note(why, regular, regular_err);
     if (FILE *f = std::fopen(path.c_str(), "rb")) {
         std::fclose(f);
     } else {
@@ -85,11 +93,16 @@ graf_status decode_rgb(const std::string &path, unsigned center_crop, std::vecto
         in->close();
         return note(why, GRAF_ERROR_PARSE, path + ": decoding failed (" + reason + ")");
     }
-    // Some decoders report trouble (a truncated file) without failing the read.
-    if (in->has_error()) {
-        std::string reason = one_line(in->geterror());
-        in->close();
-        return note(why, GRAF_ERROR_PARSE, path + ": decoding failed (" + reason + ")");
+    // Some decoders report trouble (a truncated file) without failing the
+    // read, and OpenImageIO 2.4's TIFF reader records it without has_error():
+    // any recorded message is an error.
+    {
+        std::string reason = in->has_error() ? in->geterror() : std::string();
+        if (reason.empty()) reason = in->geterror();
+        if (!reason.empty()) {
+            in->close();
+            return note(why, GRAF_ERROR_PARSE, path + ": decoding failed (" + one_line(reason) + ")");
+        }
     }
     const bool straight = in->spec().get_int_attribute("oiio:UnassociatedAlpha", 0) != 0;
     in->close();
