@@ -24,7 +24,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from safetensors import safe_open
+from test_train import _assert_identical, _tensors  # the checkpoint comparisons of the 1-process tests
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = os.path.join(ROOT, "configs", "chairs_tiny.yaml")
@@ -95,21 +95,6 @@ def _train(data, out, *args, ranks=0, iterations=ITERATIONS, extra=()):
         pytest.skip("graf-cl was built without MPI (install libopenmpi-dev; meson -Dmpi=auto finds it)")
     assert r.returncode == 0, f"{' '.join(cmd)}\n{r.stderr}"
     return r
-
-
-def _tensors(path):
-    with safe_open(str(path), "np") as f:
-        return {k: f.get_tensor(k) for k in f.keys()}, f.metadata()
-
-
-def _assert_identical(a, b):
-    ta, ma = _tensors(a)
-    tb, mb = _tensors(b)
-    assert sorted(ta) == sorted(tb)
-    differ = [k for k in ta if ta[k].dtype != tb[k].dtype or ta[k].shape != tb[k].shape
-              or ta[k].tobytes() != tb[k].tobytes()]
-    assert not differ, f"{len(differ)} tensors differ, e.g. {differ[:5]}"
-    assert ma == mb
 
 
 def _log(out):

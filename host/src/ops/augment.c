@@ -76,14 +76,6 @@ static graf_status check_raw(graf_context *ctx, const char *op, const char *name
 }
 
 /* 1 when two validated dense tensors share bytes of one buffer. */
-static int overlaps(const graf_tensor *a, const graf_tensor *b)
-{
-    if (a->buffer != b->buffer) return 0;
-    size_t na = graf_tensor_numel(a) * graf_dtype_size(a->dtype);
-    size_t nb = graf_tensor_numel(b) * graf_dtype_size(b->dtype);
-    return na && nb && a->offset < b->offset + nb && b->offset < a->offset + na;
-}
-
 /* Shared checks and launch; images are (buffer, element offset, nhwc) and,
  * for float images, their tensor (to test overlaps). */
 static graf_status target(graf_context *ctx, const char *op, cl_mem images, cl_ulong images_elem_off,
@@ -127,11 +119,11 @@ static graf_status target(graf_context *ctx, const char *op, cl_mem images, cl_u
     }
     const graf_tensor *outs[2] = {rgb, mask};
     const graf_tensor *ins[2] = {theta, images_t};
-    if (overlaps(rgb, mask))
+    if (graf_tensors_overlap(rgb, mask))
         return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'rgb' overlaps 'mask'", op);
     for (int i = 0; i < 2; ++i)
         for (int j = 0; j < 2; ++j)
-            if (ins[j] && overlaps(outs[i], ins[j]))
+            if (ins[j] && graf_tensors_overlap(outs[i], ins[j]))
                 return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: '%s' overlaps '%s'", op,
                                  i ? "mask" : "rgb", j ? "images" : "theta");
 

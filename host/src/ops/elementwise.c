@@ -62,16 +62,6 @@ graf_status graf_ew_launch(graf_context *ctx, const graf_ew_call *c, cl_event *e
 /* ------------------------------------------------------------------------
  * The elementwise family's own ops (kernels/elementwise.cl,
  * graf_cl/elementwise.h): the launcher above serves them too. */
-/* 1 when two validated dense tensors share bytes of one buffer. */
-static int ew_overlaps(const graf_tensor *a, const graf_tensor *b)
-{
-    if (a->buffer != b->buffer) return 0;
-    size_t na = graf_tensor_numel(a) * graf_dtype_size(a->dtype);
-    size_t nb = graf_tensor_numel(b) * graf_dtype_size(b->dtype);
-    if (!na || !nb) return 0;
-    return a->offset < b->offset + nb && b->offset < a->offset + na;
-}
-
 /* A scalar the kernel receives as `real`: finite there (float32 rounds 1e300 to Inf). */
 static int ew_finite_in(double v, graf_dtype dtype)
 {
@@ -92,7 +82,7 @@ graf_status graf_axpby(graf_context *ctx, double alpha, const graf_tensor *x, do
     if (!ew_finite_in(beta, x->dtype))
         return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: beta must be finite in x's dtype, got %g",
                          op, beta);
-    if (ew_overlaps(x, y))
+    if (graf_tensors_overlap(x, y))
         return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'y' overlaps 'x' (y may not alias x)", op);
     graf_ew_call c = {"elementwise", op, 2, {alpha, beta}, 2, {x, y}, {"x", "y"}};
     return graf_ew_launch(ctx, &c, event);
@@ -124,9 +114,9 @@ graf_status graf_image_hflip(graf_context *ctx, const graf_tensor *x, const graf
                          op, graf_tensor_numel(y), n);
     if (isnan(p)) return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: p is NaN", op);
     if (!ew_finite_in(p, x->dtype)) p = p > 0 ? INFINITY : -INFINITY; /* (float)1e300 is undefined */
-    if (ew_overlaps(y, x))
+    if (graf_tensors_overlap(y, x))
         return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'y' overlaps 'x' (y may not alias x)", op);
-    if (ew_overlaps(y, u))
+    if (graf_tensors_overlap(y, u))
         return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: 'y' overlaps 'u'", op);
 
     graf_build_options o = graf_build_options_default();
@@ -168,7 +158,7 @@ static graf_status ew_layout(graf_context *ctx, const char *op, const graf_tenso
     if (!ew_finite_in(alpha, src->dtype) || (beta && !ew_finite_in(*beta, src->dtype)))
         return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: alpha and beta must be finite in the dtype",
                          op);
-    if (ew_overlaps(src, dst))
+    if (graf_tensors_overlap(src, dst))
         return graf_fail(ctx, GRAF_ERROR_INVALID_ARGUMENT, "%s: '%s' overlaps '%s'", op, dst_name, src_name);
     graf_build_options o = graf_build_options_default();
     o.dtype = src->dtype;

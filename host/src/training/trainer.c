@@ -23,12 +23,6 @@ graf_status train_fail(char *err, size_t err_len, graf_status status, const char
     return status;
 }
 
-#define TRY(call)                                      \
-    do {                                               \
-        graf_status try_st_ = (call);                  \
-        if (try_st_ != GRAF_SUCCESS) return try_st_;   \
-    } while (0)
-
 /* An op failed: its message is the context's last error. */
 #define TRY_OP(t, err, err_len, what, call)                                                          \
     do {                                                                                             \
@@ -388,31 +382,32 @@ static graf_status real_batch(graf_trainer *t, double min_scale, trace_ctx *tc, 
            graf_patch_params(t->ctx, min_scale, t->cfg.max_scale, &pu, &pp, NULL));
 
     /* A mirrored image's patch at (s, dx, dy) is the mirror of the original's
-     * patch at (s, −dx, dy): cut that one, then flip the pixels. */
+     * patch at (s, −dx, dy): cut that one, then flip the pixels. Without
+     * data.flip the patch is cut straight into real_x. */
     int32_t flips[4096];
-    float par[3 * 4096];
     if (B > 4096) return train_fail(err, err_len, GRAF_ERROR_CONFIG, "train: batch_size above 4096");
+    for (size_t b = 0; b < B; ++b) flips[b] = 0;
+    graf_tensor x = t4(t->real_x, B, 3, P, P);
     if (t->cfg.random_flip) {
+        float par[3 * 4096], flip_values[4096];
         TRY(read_flags(t, t->real_u, flips));
+        TRY(train_read(t, t->real_patch, B * 3, par));
+        for (size_t b = 0; b < B; ++b)
+            if (flips[b]) par[3 * b + 1] = -par[3 * b + 1];
+        TRY(train_write(t, t->real_extract_patch, B * 3, par));
+        /* graf_image_hflip mirrors image b where u[b] < p: 0 for a flip, 1 for none */
+        for (size_t b = 0; b < B; ++b) flip_values[b] = flips[b] ? 0.0f : 1.0f;
+        TRY(train_write(t, t->real_u, B, flip_values));
+        graf_tensor ep = t2(t->real_extract_patch, B, 3), raw = t4(t->real_raw, B, 3, P, P), fu = t1(t->real_u, B);
+        TRY_OP(t, err, err_len, "real patch extraction",
+               graf_patch_extract_u8(t->ctx, v.images, v.images_offset, v.nhwc, &ep, v.indices, v.indices_offset,
+                                     &raw, NULL));
+        TRY_OP(t, err, err_len, "real flips", graf_image_hflip(t->ctx, &raw, &fu, 0.5, &x, NULL));
     } else {
-        for (size_t b = 0; b < B; ++b) flips[b] = 0;
+        TRY_OP(t, err, err_len, "real patch extraction",
+               graf_patch_extract_u8(t->ctx, v.images, v.images_offset, v.nhwc, &pp, v.indices, v.indices_offset,
+                                     &x, NULL));
     }
-    TRY(train_read(t, t->real_patch, B * 3, par));
-    for (size_t b = 0; b < B; ++b)
-        if (flips[b]) par[3 * b + 1] = -par[3 * b + 1];
-    TRY(train_write(t, t->real_extract_patch, B * 3, par));
-    float flip_values[4096];
-    /* graf_image_hflip mirrors image b where u[b] < p: 0 for a flip, 1 for none */
-    for (size_t b = 0; b < B; ++b) flip_values[b] = flips[b] ? 0.0f : 1.0f;
-    TRY(train_write(t, t->real_u, B, flip_values));
-
-    graf_tensor ep = t2(t->real_extract_patch, B, 3);
-    graf_tensor raw = t4(t->real_raw, B, 3, P, P), x = t4(t->real_x, B, 3, P, P);
-    TRY_OP(t, err, err_len, "real patch extraction",
-           graf_patch_extract_u8(t->ctx, v.images, v.images_offset, v.nhwc, &ep, v.indices, v.indices_offset,
-                                 &raw, NULL));
-    graf_tensor fu = t1(t->real_u, B);
-    TRY_OP(t, err, err_len, "real flips", graf_image_hflip(t->ctx, &raw, &fu, 0.5, &x, NULL));
 
     if (tc) {
         int32_t ind[4096];

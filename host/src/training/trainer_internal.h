@@ -65,6 +65,13 @@ struct graf_trainer {
     int profiling;
 };
 
+/* Returns the status of a call that failed (its message is already in err). */
+#define TRY(call)                                      \
+    do {                                               \
+        graf_status try_st_ = (call);                  \
+        if (try_st_ != GRAF_SUCCESS) return try_st_;   \
+    } while (0)
+
 /* err helper: formats into err (may be NULL) and returns status. */
 graf_status train_fail(char *err, size_t err_len, graf_status status, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)));

@@ -8,12 +8,6 @@
 #include <string.h>
 #include <time.h>
 
-#define TRY(call)                                      \
-    do {                                               \
-        graf_status try_st_ = (call);                  \
-        if (try_st_ != GRAF_SUCCESS) return try_st_;   \
-    } while (0)
-
 static double now_seconds(void)
 {
     struct timespec ts;

@@ -9,12 +9,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define TRY(call)                                      \
-    do {                                               \
-        graf_status try_st_ = (call);                  \
-        if (try_st_ != GRAF_SUCCESS) return try_st_;   \
-    } while (0)
-
 static const char *const CHECKPOINT_FORMAT = "graf_cl.train/1";
 
 /* Parameter i of a model (0: generator, 1: EMA generator, 2: discriminator). */
